@@ -3,12 +3,15 @@ without them, on the same piece, seeds and budget.
 
 Records one expert performance through the graph (``./scripts/play --policy expert``), then
 trains each seed twice in-process with piano_policy.train's Trainer: from scratch, and with the
-bag as demonstrations (behaviour-cloning pretraining, then demo_ratio of every batch from it).
+bag as demonstrations (behaviour-cloning pretraining, then demo_ratio of every batch from it,
+a behaviour-cloning term of weight --bc-weight in the actor loss, and a low initial temperature:
+the cloned policy is nearly deterministic, and DroQ's entropy bonus at temperature 1 or an
+unanchored first actor step undoes the cloning within a few updates).
 Each run is evaluated every --eval-interval steps and stops at the threshold or the budget; a
 run that never reaches it reports None steps and its best key F1.
 
     python bench/demo_speedup.py [--piece twinkle] [--budget 50000] [--seeds 0 1]
-        [--threshold 0.9] [--json OUT]
+        [--threshold 0.9] [--bc-weight 60] [--demo-temperature 0.01] [--json OUT]
 """
 
 import argparse
@@ -77,12 +80,17 @@ def main():
     parser.add_argument("--warmup", type=int, default=5000)
     parser.add_argument("--bc-updates", type=int, default=2000)
     parser.add_argument("--demo-ratio", type=float, default=0.5)
+    parser.add_argument("--bc-weight", type=float, default=60.0, help="DroQConfig.bc_weight")
+    parser.add_argument(
+        "--demo-temperature", type=float, default=0.01, help="initial temperature with demos"
+    )
     parser.add_argument("--encoder", default="mlp")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", help="directory of the runs (default: a temporary one)")
     parser.add_argument("--json", help="write the figures to this file")
     args = parser.parse_args()
 
+    from piano_policy.droq import DroQConfig
     from piano_policy.networks import NetworkConfig
     from piano_policy.train import TrainConfig
 
@@ -94,8 +102,14 @@ def main():
     bag, expert = record_demonstration(args.piece, out / "expert")
     print(f"expert: key F1 {expert['key_f1']:.3f} over {expert['steps']} steps ({bag})")
     results = {"with_demos": {}, "from_scratch": {}}
+    arms = {
+        "with_demos": ((str(bag),), DroQConfig(
+            bc_weight=args.bc_weight, initial_temperature=args.demo_temperature
+        )),
+        "from_scratch": ((), DroQConfig()),
+    }  # fmt: skip
     for seed in args.seeds:
-        for arm, demonstrations in (("with_demos", (str(bag),)), ("from_scratch", ())):
+        for arm, (demonstrations, droq) in arms.items():
             config = TrainConfig(
                 piece=args.piece,
                 steps=args.budget,
@@ -110,6 +124,7 @@ def main():
                 bc_updates=args.bc_updates,
                 demo_ratio=args.demo_ratio,
                 network=NetworkConfig(encoder=args.encoder),
+                droq=droq,
             )
             results[arm][seed] = run = steps_to_threshold(config, args.threshold)
             print(
@@ -122,6 +137,12 @@ def main():
         "threshold": args.threshold,
         "piece": args.piece,
         "expert_key_f1": expert["key_f1"],
+        "with_demos_recipe": {
+            "bc_updates": args.bc_updates,
+            "demo_ratio": args.demo_ratio,
+            "bc_weight": args.bc_weight,
+            "initial_temperature": args.demo_temperature,
+        },
     }
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2))

@@ -15,7 +15,10 @@ tanh-Gaussian log-likelihood because it trains exactly the action that is evalua
 for demonstrated actions at the bounds (the expert saturates joints), and leaves the standard
 deviation, hence the exploration of the RL that follows, as it was. :meth:`DroQ.pretrain`
 pairs it with a critic step on the same batch, so the critics know the demonstrations' values
-when RL starts.
+when RL starts. During RL, ``bc_weight`` keeps the actor near the demonstrated actions: the
+actor loss gains bc_weight · mean|Q| · (the same squared error on the batch's demonstration
+rows), TD3+BC's regulariser with its normalisation by the values' scale (TD3+BC's λ = 2.5 is
+bc_weight 0.4), so the pull neither vanishes nor dominates as the values grow.
 
 All randomness of an update (actions and dropout masks) comes from the agent's own generator,
 so two agents with the same seed and batches make identical updates.
@@ -60,6 +63,9 @@ class DroQConfig:
     """subtract α·log π(a'|s') in the critic target"""
     updates_per_step: int = 1
     """updates (critic, actor, temperature) per environment step"""
+    bc_weight: float = 0.0
+    """behaviour cloning in the actor loss on a batch's demonstration rows, times mean |Q|
+    (0: plain DroQ; 0.4 is TD3+BC's)"""
 
     def __post_init__(self):
         if not 0.0 <= self.gamma <= 1.0:
@@ -70,6 +76,8 @@ class DroQConfig:
             raise ConfigError("batch_size, num_critics and updates_per_step must be >= 1")
         if min(self.actor_lr, self.critic_lr, self.temperature_lr, self.initial_temperature) <= 0:
             raise ConfigError("learning rates and the initial temperature must be positive")
+        if self.bc_weight < 0:
+            raise ConfigError(f"bc_weight must be >= 0, got {self.bc_weight}")
 
 
 @dataclass
@@ -148,15 +156,20 @@ class DroQ:
             }
         )
 
-    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
+    def update(self, batch: Batch, demonstrated: int = 0) -> dict[str, torch.Tensor]:
         """One critic, actor and temperature update.
+
+        Args:
+            batch: the transitions.
+            demonstrated: how many of the batch's first rows are demonstrations (the rows
+                ``bc_weight`` clones).
 
         Returns:
             Detached scalars on the device (no host sync): critic_loss, actor_loss,
             temperature_loss, temperature, entropy, q.
         """
         critic_loss, q = self.update_critics(batch)
-        actor_loss, entropy = self.update_actor(batch)
+        actor_loss, entropy = self.update_actor(batch, demonstrated)
         temperature_loss = self.log_alpha.exp() * (entropy - self.target_entropy)
         self.temperature_optimizer.zero_grad(set_to_none=True)
         temperature_loss.backward()
@@ -170,9 +183,11 @@ class DroQ:
             "q": q,
         }
 
-    def bc_loss(self, batch: Batch) -> torch.Tensor:
-        """Mean over the batch and the action dimensions of (tanh(mean(s)) − a_demo)²."""
-        return (self.actor.mode(batch.obs) - batch.action).square().mean()
+    def bc_loss(self, batch: Batch, rows: int | None = None) -> torch.Tensor:
+        """Mean over the batch (its first ``rows``) and the action dimensions of
+        (tanh(mean(s)) − a_demo)²."""
+        obs, action = batch.obs[:rows], batch.action[:rows]
+        return (self.actor.mode(obs) - action).square().mean()
 
     def bc_update(self, batch: Batch) -> torch.Tensor:
         """One behaviour-cloning step of the actor on demonstrated (obs, action); returns the
@@ -223,8 +238,11 @@ class DroQ:
                 target_p.lerp_(p, self.config.tau)
         return loss.detach(), q
 
-    def update_actor(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """An actor step against the current critics; returns (loss, entropy), detached."""
+    def update_actor(
+        self, batch: Batch, demonstrated: int = 0
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """An actor step against the current critics (and, with ``bc_weight``, towards the
+        first ``demonstrated`` rows' actions); returns (loss, entropy), detached."""
         alpha = self.log_alpha.detach().exp()
         # The critics' encoders do not see the action, so only their MLPs need a graph; their
         # weights get no gradient (only the actor steps here).
@@ -237,6 +255,9 @@ class DroQ:
         ).mean(dim=0)
         self.critics.requires_grad_(True)
         loss = (alpha * log_prob - q).mean()
+        if self.config.bc_weight and demonstrated:
+            scale = self.config.bc_weight * q.detach().abs().mean()
+            loss = loss + scale * self.bc_loss(batch, demonstrated)
         self.actor_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_optimizer.step()

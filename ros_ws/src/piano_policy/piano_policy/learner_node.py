@@ -26,7 +26,7 @@ from piano_interfaces.msg import EpisodeEvent, GoalWindow, HandCommand, Keyboard
 from piano_policy.droq import DroQ, DroQConfig
 from piano_policy.layout import ObservationLayout
 from piano_policy.networks import NetworkConfig
-from piano_policy.replay import ReplayBuffer, sample_mixed
+from piano_policy.replay import ReplayBuffer, demo_rows, sample_mixed
 from piano_policy.train import resolve_device
 from piano_policy.transitions import STREAMS, TransitionAssembler, load_bag, load_demonstrations
 from piano_score import ros_graph
@@ -154,7 +154,8 @@ class LearnerNode(Node):
         for _ in range(config.updates_per_tick):
             if config.max_updates and self.updates >= config.max_updates:
                 break
-            self.agent.update(self.agent.batch(vars(self.sample())))
+            batch, demonstrated = self.sample()
+            self.agent.update(self.agent.batch(vars(batch)), demonstrated)
             self.updates += 1
             if self.updates % config.checkpoint_interval == 0:
                 self.save_checkpoint()
@@ -181,12 +182,14 @@ class LearnerNode(Node):
             self.save_checkpoint()
 
     def sample(self):
-        """A DroQ batch: demo_ratio of it from the demonstrations when there are some."""
+        """A DroQ batch, demo_ratio of it (its first rows, counted by the int returned with it)
+        from the demonstrations when there are some."""
         size = self.droq_config.batch_size
         if self.demonstrations is None:
-            return self.replay.sample(size, self.rng)
+            return self.replay.sample(size, self.rng), 0
         ratio = self.config.demo_ratio
-        return sample_mixed(self.replay, self.demonstrations, size, ratio, self.rng)
+        batch = sample_mixed(self.replay, self.demonstrations, size, ratio, self.rng)
+        return batch, demo_rows(size, ratio)
 
     def save_checkpoint(self):
         directory = Path(self.config.out) / "checkpoints"

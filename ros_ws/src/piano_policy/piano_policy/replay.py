@@ -159,6 +159,11 @@ def concatenate(parts: list[Transitions]) -> Transitions:
     )
 
 
+def demo_rows(batch_size: int, demo_ratio: float) -> int:
+    """How many of a :func:`sample_mixed` batch's rows, its first, are demonstrations."""
+    return round(demo_ratio * batch_size)
+
+
 def sample_mixed(
     own: "ReplayBuffer",
     demonstrations: "ReplayBuffer",
@@ -172,7 +177,7 @@ def sample_mixed(
     Raises:
         ReplayError: a replay that must give rows holds no transition.
     """
-    demo = round(demo_ratio * batch_size)
+    demo = demo_rows(batch_size, demo_ratio)
     parts = [(demonstrations, demo), (own, batch_size - demo)]
     return concatenate([replay.sample(count, rng) for replay, count in parts if count])
 

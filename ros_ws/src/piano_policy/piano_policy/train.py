@@ -46,7 +46,13 @@ from piano_policy.envs import (
 )
 from piano_policy.layout import GOAL, LayoutError
 from piano_policy.networks import NetworkConfig
-from piano_policy.replay import ReplayBuffer, ReplayError, sample_mixed
+from piano_policy.replay import (
+    ReplayBuffer,
+    ReplayError,
+    Transitions,
+    demo_rows,
+    sample_mixed,
+)
 from piano_policy.transitions import load_demonstrations
 
 NUM_KEYS = 88
@@ -247,13 +253,15 @@ class Trainer:
             means.add(self.agent.pretrain(self.agent.batch(vars(batch))))
         return means.pop()
 
-    def sample(self):
-        """A DroQ batch: ``demo_ratio`` of it from the demonstrations when there are some."""
+    def sample(self) -> tuple[Transitions, int]:
+        """A DroQ batch, ``demo_ratio`` of it (its first rows, counted by the int returned with
+        it) from the demonstrations when there are some."""
         size = self.config.droq.batch_size
         if self.demonstrations is None:
-            return self.replay.sample(size, self.rng)
+            return self.replay.sample(size, self.rng), 0
         ratio = self.config.demo_ratio
-        return sample_mixed(self.replay, self.demonstrations, size, ratio, self.rng)
+        batch = sample_mixed(self.replay, self.demonstrations, size, ratio, self.rng)
+        return batch, demo_rows(size, ratio)
 
     def resume(self, payload: dict) -> None:
         """Restores a training checkpoint and rebuilds the episodes in progress."""
@@ -295,7 +303,8 @@ class Trainer:
             self._env_step()
             if self.step >= config.warmup and len(self.replay):
                 for _ in range(config.droq.updates_per_step * config.num_envs):
-                    info = self.agent.update(self.agent.batch(vars(self.sample())))
+                    batch, demonstrated = self.sample()
+                    info = self.agent.update(self.agent.batch(vars(batch)), demonstrated)
                     self.log_means.add(info)
                     self.row_means.add(info)
             progress.update(self.step - before)

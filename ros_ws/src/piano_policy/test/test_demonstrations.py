@@ -116,12 +116,13 @@ def test_a_mixed_batch_holds_the_requested_share_of_demonstrations(demonstration
             trainer.run(writer)
         demo_actions = {a.tobytes() for a in trainer.demonstrations.transitions().action}
         own_actions = {a.tobytes() for a in trainer.replay.transitions().action}
-        batch = trainer.sample()
+        batch, demonstrated = trainer.sample()
     finally:
         trainer.close()
     assert not demo_actions & own_actions  # uniform random warm-up actions, not the expert's
     from_demos = np.array([a.tobytes() in demo_actions for a in batch.action])
-    assert len(from_demos) == 64 and from_demos.sum() == 16
+    assert len(from_demos) == 64 and from_demos.sum() == demonstrated == 16
+    assert from_demos[:demonstrated].all()  # the rows bc_weight clones
     assert all(a.tobytes() in own_actions for a in batch.action[~from_demos])
 
 

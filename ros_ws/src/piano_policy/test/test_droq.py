@@ -119,3 +119,24 @@ def test_state_dict_round_trip_continues_identically(layout, small_network, obse
     copy.load_state_dict(state["agent"])
     batch = agent.batch(vars(replay.sample(32, np.random.default_rng(1))))
     assert agent.update(batch)["actor_loss"].item() == copy.update(batch)["actor_loss"].item()
+
+
+def test_bc_weight_pulls_the_actor_to_the_demonstrated_rows_only_when_set(
+    layout, small_network, observations
+):
+    batch_rows = filled_replay(layout, observations).sample(32, np.random.default_rng(1))
+
+    def clone_error(bc_weight, demonstrated):
+        agent = agent_of(layout, small_network("mlp"), bc_weight=bc_weight)
+        batch = agent.batch(vars(batch_rows))
+        for _ in range(30):
+            agent.update(batch, demonstrated)
+        with torch.no_grad():
+            return agent.bc_loss(batch, 16).item()
+
+    plain = clone_error(0.0, 16)
+    # the untrained critics' values are small, so a large weight is needed for a strong pull
+    assert clone_error(100.0, 16) < 0.9 * plain
+    assert clone_error(100.0, 0) == plain  # no demonstration rows: plain DroQ
+    with pytest.raises(ConfigError, match="bc_weight"):
+        DroQConfig(bc_weight=-1.0)
