@@ -158,6 +158,10 @@ class ExpertConfig:
     aim_feedback: float = 1.0
     """Fraction of a fingertip's measured miss of its target (across and along the keys)
     added to where it is aimed: corrects what the servos leave short."""
+    thumb_inset: float = 0.09
+    """Least distance along the keyboard from a hand's forearm line to the white key its
+    thumb plays: the thumb presses only towards the palm, and gets below a white key's top
+    only from this far in (its rest place is 7.8 cm in)."""
     hand_clearance: float = 0.03
     """Least gap between the two hands' innermost fingertips along the keyboard."""
     ik: IKConfig = field(default_factory=IKConfig)
@@ -611,7 +615,15 @@ class Expert:
             pose = self._solve(
                 hand, (low + high) / 2, (high - low) / 2, weights, floor, pose, free_forearm=True
             )
-        return pose[self._forearm[hand]]
+        forearm = pose[self._forearm[hand]]
+        thumb_key = key[0]
+        if thumb_key >= 0 and not IS_BLACK_KEY[thumb_key] and state[0] != _REST:
+            # The forearm's line along the keys is at y = tx; the thumb lies on one side of it.
+            side = np.sign(resting_y[0])
+            inset = (KEY_POSITIONS[thumb_key, 1] - forearm[0]) * side
+            if inset < self.config.thumb_inset:
+                forearm[0] = KEY_POSITIONS[thumb_key, 1] - side * self.config.thumb_inset
+        return forearm
 
     def _plan(self, dynamics: list[ForearmDynamics]) -> Plan:
         """The targets and forearm commands of every step."""

@@ -11,6 +11,7 @@ from piano_policy.expert import Expert, ExpertConfig, ExpertError, finger_presse
 from piano_score.music import load_score
 from piano_score.trajectory import NUM_KEYS, NoteTrajectory
 from piano_sim.env import make_env
+from piano_sim.piano import IS_BLACK_KEY, KEY_POSITIONS
 
 C4, D4_SHARP, F5, G5 = 39, 42, 56, 58
 
@@ -66,7 +67,26 @@ def test_twinkle_is_played_well():
     precision, recall, f1 = precision_recall_f1(episode.goal_keys, episode.key_activation)
     # What limits it: the first note is due before the hand can get there from its rest
     # place, and the thumb presses late or weakly now and then.
-    assert precision > 0.97 and f1 > 0.88, (precision, recall, f1)
+    assert precision > 0.97 and f1 > 0.9, (precision, recall, f1)
+
+
+def test_the_forearm_keeps_a_pressing_thumb_s_white_key_its_inset_away():
+    piece = load_score("d_major_scale_two_hands").trajectory()
+    physics = make_env(piece, seed=0).physics
+
+    def insets(inset):
+        plan = Expert(piece, physics, ExpertConfig(thumb_inset=inset)).plan
+        found = []
+        for hand, thumb, side in ((0, 0, 1.0), (1, 5, -1.0)):  # right thumb towards +y
+            key = plan.key[:, thumb]
+            white = (plan.state[:, thumb] == 2) & (key >= 0) & ~IS_BLACK_KEY[np.maximum(key, 0)]
+            forearm_line = plan.forearm_expected[1:, hand, 0][white]
+            found.append((KEY_POSITIONS[key[white], 1] - forearm_line) * side)
+        return np.concatenate(found)
+
+    # the forearm servo plan lags its anchors by a little
+    assert insets(0.09).min() > 0.088
+    assert insets(0.0).min() < 0.082
 
 
 def test_presses_lead_the_onset_and_leave_a_released_step_between_repeats():
