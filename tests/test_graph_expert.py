@@ -9,7 +9,7 @@ from piano_score.music import export, load_score
 def test_expert_node_gives_the_in_process_experts_commands(graph, ros_node, tmp_path):
     from piano_interfaces.msg import EpisodeEvent, HandCommand
     from piano_policy.expert import Expert
-    from piano_score.ros_graph import EPISODE_QOS, STEP_QOS
+    from piano_score.ros_graph import EPISODE_QOS, STEP_HISTORY_QOS
     from piano_sim.env import make_env
 
     score = load_score("twinkle")
@@ -17,7 +17,8 @@ def test_expert_node_gives_the_in_process_experts_commands(graph, ros_node, tmp_
     export(type(score)(notes=[n for n in score.notes if n.offset <= 2.0], sustain=[],
                        name="opening"), piece)  # fmt: skip
     commands, events = [], []
-    ros_node.create_subscription(HandCommand, "/piano/command", commands.append, STEP_QOS)
+    # with the publisher's history: the graph may play its first steps before this matches
+    ros_node.create_subscription(HandCommand, "/piano/command", commands.append, STEP_HISTORY_QOS)
     ros_node.create_subscription(EpisodeEvent, "/piano/episode", events.append, EPISODE_QOS)
     expert_node = graph.ros2("run", "piano_policy", "expert_node", "--ros-args", "-p",
                              f"piece:={piece}")  # fmt: skip
@@ -27,6 +28,8 @@ def test_expert_node_gives_the_in_process_experts_commands(graph, ros_node, tmp_
     ended = ros_node.spin_until(lambda: any(e.event == EpisodeEvent.END for e in events), 120)
     assert ended, sim.output + expert_node.output
     trajectory = load_trajectory(ScoreConfig(piece=str(piece)))
+    last = len(trajectory) - 1
+    assert ros_node.spin_until(lambda: any(c.step == last for c in commands), timeout=30)
     # an answer is sent again when the sim publishes a state again (before all nodes were up)
     steps = [c.step for c in commands]
     assert steps == [0] * steps.count(0) + list(range(1, len(trajectory)))

@@ -75,7 +75,7 @@ def test_node_observation_equals_env_observation(env):
 
 def test_policy_node_drives_the_sim_in_lockstep_like_the_env(graph, ros_node, env):
     from piano_interfaces.msg import EpisodeEvent, HandCommand
-    from piano_score.ros_graph import EPISODE_QOS, STEP_QOS
+    from piano_score.ros_graph import EPISODE_QOS, STEP_HISTORY_QOS
     from piano_sim.actions import canonical_to_actuator
 
     steps = 50
@@ -83,7 +83,8 @@ def test_policy_node_drives_the_sim_in_lockstep_like_the_env(graph, ros_node, en
     path = graph.tmp_path / "short.mid"
     short = _truncated_piece(path, steps)
     commands, events = [], []
-    ros_node.create_subscription(HandCommand, "/piano/command", commands.append, STEP_QOS)
+    # with the publisher's history: the graph may play its first steps before this matches
+    ros_node.create_subscription(HandCommand, "/piano/command", commands.append, STEP_HISTORY_QOS)
     ros_node.create_subscription(EpisodeEvent, "/piano/episode", events.append, EPISODE_QOS)
     graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={path}")
     graph.ros2("run", "piano_policy", "policy_node", "--ros-args", "-p", "seed:=3")
@@ -92,6 +93,7 @@ def test_policy_node_drives_the_sim_in_lockstep_like_the_env(graph, ros_node, en
         lambda: any(e.event == EpisodeEvent.END for e in events), timeout=120
     )
     assert ended, sim.output
+    assert ros_node.spin_until(lambda: any(c.step == short - 1 for c in commands), timeout=30)
     # an answer is sent again when the sim publishes a state again (before all nodes were up)
     steps = [c.step for c in commands]
     assert steps == [0] * steps.count(0) + list(range(1, short))
