@@ -1,5 +1,7 @@
 """The learner: transitions from the graph's streams, and DroQ from a recorded performance."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -135,15 +137,22 @@ def test_learner_node_trains_from_a_recorded_performance(graph, ros_node, tmp_pa
         "run", "piano_policy", "learner_node", "--ros-args",
         "-p", f"bags:=[{bag}]", "-p", f"out:={out}", "-p", "max_updates:=30",
         "-p", "checkpoint_interval:=15", "-p", "batch_size:=16", "-p", "warmup:=16",
+        # the performance as its own demonstration: cloning, mixed batches, the cloning term
+        "-p", f"demonstrations:=[{bag}]", "-p", "bc_updates:=5", "-p", "bc_weight:=60.0",
     )  # fmt: skip
+    learner.wait_for(r"5 behaviour-cloning updates done", timeout=120)
     learner.wait_for(r"30 updates done", timeout=120)
     assert learner.wait(timeout=30) == 0, learner.output
     # every step of the recorded episode is one transition (the recording may miss the first)
     transitions = int(learner.wait_for(r"bag: (\d+) transitions").group(1))
     assert steps - 3 <= transitions <= steps, learner.output
-    assert ros_node.spin_until(lambda: len(announced) == 2, timeout=10)
+    assert ros_node.spin_until(lambda: len(announced) == 3, timeout=10)
     paths = [msg.data for msg in announced]
-    assert paths[0].endswith("update_00000015.pt") and paths[1].endswith("update_00000030.pt")
+    assert [Path(path).name for path in paths] == [
+        "update_00000000.pt",  # the cloned actor
+        "update_00000015.pt",
+        "update_00000030.pt",
+    ]
     for path in paths + [str(out / "checkpoints" / "last.pt")]:
         Policy.from_checkpoint(path)
     follower.wait_for("now playing .*update_00000030.pt", timeout=30)

@@ -8,7 +8,8 @@ policy node started with `-p follow:=/piano/checkpoint` loads as it comes.
 
 With `demonstrations` (bags of an expert's performances, in a replay of their own), the node
 first makes `bc_updates` behaviour-cloning updates on them (checkpointed when done), then takes
-`demo_ratio` of each DroQ batch from them and the rest from the graph's transitions.
+`demo_ratio` of each DroQ batch from them and the rest from the graph's transitions; the
+DroQ parameter `bc_weight` (with a low `initial_temperature`) keeps the actor near them.
 """
 
 import dataclasses

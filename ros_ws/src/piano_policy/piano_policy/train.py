@@ -8,7 +8,8 @@ the same updates as an uninterrupted one (for deterministic environments).
 
 ``--demonstrations BAG ...`` (the expert's performances of the piece, recorded by the graph)
 go to a replay of their own: a fresh run first makes ``--bc-updates`` behaviour-cloning updates
-on them, then every DroQ batch takes ``--demo-ratio`` of its transitions from them (RLPD).
+on them, then every DroQ batch takes ``--demo-ratio`` of its transitions from them (RLPD);
+``--bc-weight`` (with a low ``--initial-temperature``) keeps the actor near them through RL.
 """
 
 import argparse
