@@ -1,5 +1,7 @@
 """The learner: transitions from the graph's streams, and DroQ from a recorded performance."""
 
+import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -103,6 +105,27 @@ def test_a_late_recording_still_gives_its_complete_transitions():
     assert assembler.transitions == 0
 
 
+def wait_for_recorded_episode(bag, steps: int, timeout: float) -> None:
+    """Until the bag being recorded holds an episode's START and END and most of its steps."""
+    from collections import Counter
+
+    from piano_eval.bag import BagDamagedWarning, read_messages
+    from piano_policy.transitions import stream_topics
+
+    topics = stream_topics()
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if any(bag.glob("*.mcap")):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", BagDamagedWarning)
+                counts = Counter(m.topic for m in read_messages(bag, topics))
+            per_step = [counts[t] for t in topics if not t.endswith("/episode")]
+            if counts["/piano/episode"] >= 2 and min(per_step) >= steps - 3:
+                return
+        time.sleep(0.1)
+    raise AssertionError(f"{bag}: the recorder did not get the episode in {timeout} s")
+
+
 def test_learner_node_trains_from_a_recorded_performance(graph, ros_node, tmp_path):
     from std_msgs.msg import String
 
@@ -123,6 +146,9 @@ def test_learner_node_trains_from_a_recorded_performance(graph, ros_node, tmp_pa
         recorder.wait_for(f"recording /piano/{topic}", timeout=60)
     sim = graph.ros2("run", "piano_sim", "sim_node", "--ros-args", "-p", "max_episodes:=1")
     sim.wait_for("1 episode\\(s\\) done", timeout=120)
+    # On a loaded machine the recorder may match the sim's topics only now: their publishers'
+    # history then still brings it the whole episode. Stop once the bag holds it.
+    wait_for_recorded_episode(bag, steps, timeout=60)
     assert recorder.stop() == 0, recorder.output
 
     announced = []
