@@ -617,7 +617,7 @@ class Expert:
             )
         forearm = pose[self._forearm[hand]]
         thumb_key = key[0]
-        if thumb_key >= 0 and not IS_BLACK_KEY[thumb_key] and state[0] != _REST:
+        if thumb_key >= 0 and not IS_BLACK_KEY[thumb_key]:  # a finger with a key is not resting
             # The forearm's line along the keys is at y = tx; the thumb lies on one side of it.
             side = np.sign(resting_y[0])
             inset = (KEY_POSITIONS[thumb_key, 1] - forearm[0]) * side

@@ -27,7 +27,7 @@ from piano_interfaces.msg import EpisodeEvent, GoalWindow, HandCommand, Keyboard
 from piano_policy.droq import DroQ, DroQConfig
 from piano_policy.layout import ObservationLayout
 from piano_policy.networks import NetworkConfig
-from piano_policy.replay import ReplayBuffer, demo_rows, sample_mixed
+from piano_policy.replay import ReplayBuffer, sample_mixed
 from piano_policy.train import resolve_device
 from piano_policy.transitions import STREAMS, TransitionAssembler, load_bag, load_demonstrations
 from piano_score import ros_graph
@@ -185,12 +185,8 @@ class LearnerNode(Node):
     def sample(self):
         """A DroQ batch, demo_ratio of it (its first rows, counted by the int returned with it)
         from the demonstrations when there are some."""
-        size = self.droq_config.batch_size
-        if self.demonstrations is None:
-            return self.replay.sample(size, self.rng), 0
-        ratio = self.config.demo_ratio
-        batch = sample_mixed(self.replay, self.demonstrations, size, ratio, self.rng)
-        return batch, demo_rows(size, ratio)
+        size, ratio = self.droq_config.batch_size, self.config.demo_ratio
+        return sample_mixed(self.replay, self.demonstrations, size, ratio, self.rng)
 
     def save_checkpoint(self):
         directory = Path(self.config.out) / "checkpoints"

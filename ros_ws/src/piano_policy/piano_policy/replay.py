@@ -159,27 +159,25 @@ def concatenate(parts: list[Transitions]) -> Transitions:
     )
 
 
-def demo_rows(batch_size: int, demo_ratio: float) -> int:
-    """How many of a :func:`sample_mixed` batch's rows, its first, are demonstrations."""
-    return round(demo_ratio * batch_size)
-
-
 def sample_mixed(
     own: "ReplayBuffer",
-    demonstrations: "ReplayBuffer",
+    demonstrations: "ReplayBuffer | None",
     batch_size: int,
     demo_ratio: float,
     rng: np.random.Generator,
-) -> Transitions:
+) -> tuple[Transitions, int]:
     """A batch whose first round(demo_ratio · batch_size) rows come from ``demonstrations`` and
-    the rest from ``own`` (RLPD's symmetric sampling for demo_ratio = 0.5).
+    the rest from ``own`` (RLPD's symmetric sampling for demo_ratio = 0.5), and how many rows
+    that is; without demonstrations, all rows come from ``own``.
 
     Raises:
         ReplayError: a replay that must give rows holds no transition.
     """
-    demo = demo_rows(batch_size, demo_ratio)
+    if demonstrations is None:
+        return own.sample(batch_size, rng), 0
+    demo = round(demo_ratio * batch_size)
     parts = [(demonstrations, demo), (own, batch_size - demo)]
-    return concatenate([replay.sample(count, rng) for replay, count in parts if count])
+    return concatenate([replay.sample(count, rng) for replay, count in parts if count]), demo
 
 
 class ReplayBuffer:

@@ -47,13 +47,7 @@ from piano_policy.envs import (
 )
 from piano_policy.layout import GOAL, LayoutError
 from piano_policy.networks import NetworkConfig
-from piano_policy.replay import (
-    ReplayBuffer,
-    ReplayError,
-    Transitions,
-    demo_rows,
-    sample_mixed,
-)
+from piano_policy.replay import ReplayBuffer, ReplayError, Transitions, sample_mixed
 from piano_policy.transitions import load_demonstrations
 
 NUM_KEYS = 88
@@ -257,12 +251,8 @@ class Trainer:
     def sample(self) -> tuple[Transitions, int]:
         """A DroQ batch, ``demo_ratio`` of it (its first rows, counted by the int returned with
         it) from the demonstrations when there are some."""
-        size = self.config.droq.batch_size
-        if self.demonstrations is None:
-            return self.replay.sample(size, self.rng), 0
-        ratio = self.config.demo_ratio
-        batch = sample_mixed(self.replay, self.demonstrations, size, ratio, self.rng)
-        return batch, demo_rows(size, ratio)
+        size, ratio = self.config.droq.batch_size, self.config.demo_ratio
+        return sample_mixed(self.replay, self.demonstrations, size, ratio, self.rng)
 
     def resume(self, payload: dict) -> None:
         """Restores a training checkpoint and rebuilds the episodes in progress."""
