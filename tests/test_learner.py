@@ -151,8 +151,11 @@ def test_learner_node_trains_from_a_recorded_performance(graph, ros_node, tmp_pa
     wait_for_recorded_episode(bag, steps, timeout=60)
     assert recorder.stop() == 0, recorder.output
 
+    from piano_policy.learner_node import CHECKPOINT_QOS
+
     announced = []
-    ros_node.create_subscription(String, "/piano/checkpoint", announced.append, 10)
+    # with the publisher's history: the learner announces its cloned actor at start-up
+    ros_node.create_subscription(String, "/piano/checkpoint", announced.append, CHECKPOINT_QOS)
     follower = graph.ros2(
         "run", "piano_policy", "policy_node", "--ros-args", "-r", "__node:=follower",
         "-p", "follow:=/piano/checkpoint",

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -37,6 +38,15 @@ from piano_sim.physics import ctrl_range
 from piano_sim.scene import SceneConfig
 
 TOPIC_CHECKPOINT = f"{ros_graph.NAMESPACE}/checkpoint"
+# The announcements are kept for a listener that matches late, as the step streams are (a
+# recorder takes them; the first comes right after cloning, at start-up). A following policy
+# node listens VOLATILE: it takes the checkpoints announced after it started.
+CHECKPOINT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 MESSAGE_TYPES = (JointState, KeyboardState, GoalWindow, HandCommand, RewardTerms, EpisodeEvent)
 
 
@@ -118,7 +128,7 @@ class LearnerNode(Node):
         self.rng = np.random.default_rng(config.seed)
         self.updates = 0
         self.bc_updates = 0
-        self.announcer = self.create_publisher(String, TOPIC_CHECKPOINT, 10)
+        self.announcer = self.create_publisher(String, TOPIC_CHECKPOINT, CHECKPOINT_QOS)
         for bag in bags:
             self.load_bag(bag)
         if config.live:
