@@ -12,6 +12,8 @@ neighbour), a low finger lifts before it moves, the thumb descends gradually, an
 corrected by the last measured miss. Each hand's IK is solved from its measured pose, with the
 forearm where the plan expects it by the end of the step. A pressing fingertip is then aimed
 deeper and its own servos set to push, so that the key goes through its activation threshold.
+The joint servos cover only part of their way in a step, so a fingertip coming down onto its
+key is aimed below it, and the hand's joints but the thumb's are commanded past their solution.
 The sustain pedal follows the score.
 
 Times: the command of step t is scored against frame t of the trajectory; a note of frames
@@ -123,6 +125,15 @@ class ExpertConfig:
     """Downward force a finger's own servos add while it presses its key."""
     thumb_force: float = 3.0
     """The same for the thumb, whose reach ends close to the keys."""
+    touch_overshoot: float = 0.6
+    """Fraction of a touching fingertip's height above its touch target that it is aimed
+    lower still: in one step its servos bring it only part of the way down, and from its
+    hover it would reach the key a step after the onset."""
+    servo_overshoot: float = 1.3
+    """The hand joints' commands (not the thumb's or the forearm's) are set this many times
+    their way from the measured position to the IK's solution: a joint's servo covers about
+    60% of a step's way in one step, so a command past the solution gets it there in about
+    one step instead of three. 1 commands the solution itself."""
     hover_height: float = 0.012
     """Height of an approaching fingertip above the black-key tops, whatever its key: its
     middle phalanx would catch on them otherwise."""
@@ -174,7 +185,8 @@ class ExpertConfig:
         for name in (*steps, "forearm_horizon"):
             if getattr(self, name) < 0:
                 raise ExpertError(f"{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("push_depth", "finger_force", "thumb_force", "thumb_descent"):
+        for name in ("push_depth", "finger_force", "thumb_force", "thumb_descent",
+                     "touch_overshoot", "servo_overshoot"):  # fmt: skip
             if getattr(self, name) < 0:
                 raise ExpertError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -360,6 +372,13 @@ class Expert:
             [ik.index_of(ik.side.prefix + dof) for dof in (FOREARM_TX, FOREARM_TY)]
             for ik in self.hands
         ]
+        # The thumb's joints, of unequal speeds, would swing it aside; the forearm is planned.
+        self._servo_overshoot = []
+        for ik, forearm in zip(self.hands, self._forearm, strict=True):
+            overshoot = np.full(len(ik.actuator_names), self.config.servo_overshoot)
+            overshoot[["THJ" in name for name in ik.actuator_names]] = 1.0
+            overshoot[forearm] = 1.0
+            self._servo_overshoot.append(overshoot)
         self._posture_weights = []
         for ik in self.hands:
             weights = np.full(len(ik.actuator_names), _POSTURE_WEIGHT)
@@ -434,6 +453,10 @@ class Expert:
         targets[descending, 2] = np.maximum(
             targets[descending, 2], tips[descending, 2] - config.thumb_descent
         )
+        # A fingertip coming down onto its key covers only part of the way in a step.
+        touching = pressing & plan.touch[frame, fingers]
+        above = np.maximum(tips[touching, 2] - targets[touching, 2], 0.0)
+        targets[touching, 2] -= config.touch_overshoot * above
         # A low fingertip with somewhere else to go lifts before it moves: it would catch on
         # the keys on its way.
         low = tips[:, 2] < _BLACK_TOP + _LIFT_CLEARANCE
@@ -446,8 +469,8 @@ class Expert:
 
         on_key = pressing | (plan.state[frame, fingers] == _RELEASE)
         floor = self._knuckle_floor(np.where(on_key, _PRESS, _REST), key)
-        initial = ik.actuator_coordinates(joint_positions)
-        measured_forearm = initial[self._forearm[hand]].copy()
+        measured = ik.actuator_coordinates(joint_positions)
+        initial = measured.copy()
         expected = plan.forearm_expected[:, hand]
         # The hand is posed for the end of the step, where the slow forearm will be by then.
         initial[self._forearm[hand]] += expected[frame + 1] - expected[frame]
@@ -467,7 +490,9 @@ class Expert:
                                     config.finger_force)  # fmt: skip
             forces[touching, 2] = -finger_force[touching]
             solution += ik.force_offsets(solution, forces)
-        lag = expected[frame] - measured_forearm
+        # The joints' servos cover only part of the way to their command in a step.
+        solution += (self._servo_overshoot[hand] - 1.0) * (solution - measured)
+        lag = expected[frame] - measured[self._forearm[hand]]
         solution[self._forearm[hand]] = plan.forearm_command[frame, hand] + (
             config.forearm_feedback * lag
         )

@@ -10,8 +10,9 @@ from piano_eval.metrics import precision_recall_f1
 from piano_policy.expert import Expert, ExpertConfig, ExpertError, finger_presses, play_episode
 from piano_score.music import load_score
 from piano_score.trajectory import NUM_KEYS, NoteTrajectory
+from piano_sim.actions import actuator_to_canonical
 from piano_sim.env import make_env
-from piano_sim.piano import IS_BLACK_KEY, KEY_POSITIONS
+from piano_sim.piano import IS_BLACK_KEY, KEY_HALF_SIZE, KEY_POSITIONS
 
 C4, D4_SHARP, F5, G5 = 39, 42, 56, 58
 
@@ -87,6 +88,60 @@ def test_the_forearm_keeps_a_pressing_thumb_s_white_key_its_inset_away():
     # the forearm servo plan lags its anchors by a little
     assert insets(0.09).min() > 0.088
     assert insets(0.0).min() < 0.082
+
+
+def first_steps(piece, steps, **config):
+    """The expert of ``config`` plays ``steps`` steps of ``piece``: it and the environment."""
+    env = make_env(piece, seed=0)
+    env.reset(seed=0)
+    expert = Expert(piece, env.physics, ExpertConfig(**config))
+    for step in range(steps):
+        command = expert.act(step, env.physics.joint_positions)
+        env.step(actuator_to_canonical(command, env.physics.ctrl_range))
+    return expert, env
+
+
+def test_the_hand_joints_are_commanded_past_their_solution_to_get_there_in_a_step():
+    # a right ring finger note at once: the hand moves off its rest place in the first step
+    piece = trajectory(20, [(F5, 3, 3, 10)])
+    runs = {}
+    for overshoot in (1.0, 1.3):
+        expert, env = first_steps(piece, 0, servo_overshoot=overshoot)
+        ik = expert.hands[0]
+        before = ik.actuator_coordinates(env.physics.joint_positions)
+        command = expert.act(0, env.physics.joint_positions)
+        env.step(actuator_to_canonical(command, env.physics.ctrl_range))
+        after = ik.actuator_coordinates(env.physics.joint_positions)
+        runs[overshoot] = (before, command[ik.command_indices], after)
+    names = expert.hands[0].actuator_names
+    (before, solution, plain), (_, command, after) = runs[1.0], runs[1.3]
+    thumb_or_forearm = np.array(["THJ" in name or "forearm" in name for name in names])
+    assert np.array_equal(command[thumb_or_forearm], solution[thumb_or_forearm])
+    overshot = before + 1.3 * (solution - before)
+    within = (overshot > expert.hands[0].lower) & (overshot < expert.hands[0].upper)
+    moving = ~thumb_or_forearm & (np.abs(solution - before) > 0.05) & within
+    assert moving.sum() >= 3, names
+    np.testing.assert_allclose(command[moving], overshot[moving])
+    # the servos cover about 60% of their way in a step: past the solution, most of it
+    left_plain = np.abs(solution - plain)[moving].sum()
+    left = np.abs(solution - after)[moving].sum()
+    assert left < 0.6 * left_plain, (left, left_plain)
+
+
+def test_a_touching_fingertip_is_aimed_below_its_touch_target_and_does_not_press_early():
+    # the right index touches its key at step 9 (touch_lead 1) and pushes from the onset at 10
+    piece = trajectory(30, [(53, 1, 10, 30)])
+    heights = {}
+    for overshoot in (0.0, 0.6):
+        expert, env = first_steps(piece, 9, touch_overshoot=overshoot)
+        assert expert.plan.touch[9, 1] and not expert.plan.touch[8, 1]
+        command = expert.act(9, env.physics.joint_positions)
+        _, _, _, _, info = env.step(actuator_to_canonical(command, env.physics.ctrl_range))
+        assert not info["key_activation"][53]
+        heights[overshoot] = env.physics.fingertip_positions[1, 2]
+    key_top = KEY_POSITIONS[53, 2] + KEY_HALF_SIZE[53, 2]
+    # it ends the step 2 mm above its key's top instead of 12 mm, the key still up
+    assert heights[0.6] < min(heights[0.0] - 0.005, key_top + 0.004), (heights, key_top)
 
 
 def test_presses_lead_the_onset_and_leave_a_released_step_between_repeats():
