@@ -99,6 +99,11 @@ class Batch:
     next_obs: torch.Tensor
 
 
+def imitation_error(actions: torch.Tensor, demonstrated: torch.Tensor) -> torch.Tensor:
+    """Mean over rows and action dimensions of (action − demonstrated action)²."""
+    return (actions - demonstrated).square().mean()
+
+
 class DroQ:
     """The learner: actor, critics, target critics, temperature and their optimisers.
 
@@ -186,8 +191,7 @@ class DroQ:
     def bc_loss(self, batch: Batch, rows: int | None = None) -> torch.Tensor:
         """Mean over the batch (its first ``rows``) and the action dimensions of
         (tanh(mean(s)) − a_demo)²."""
-        obs, action = batch.obs[:rows], batch.action[:rows]
-        return (self.actor.mode(obs) - action).square().mean()
+        return imitation_error(self.actor.mode(batch.obs[:rows]), batch.action[:rows])
 
     def bc_update(self, batch: Batch) -> torch.Tensor:
         """One behaviour-cloning step of the actor on demonstrated (obs, action); returns the
@@ -248,7 +252,7 @@ class DroQ:
         # weights get no gradient (only the actor steps here).
         with torch.no_grad():
             features = [c.features(batch.obs) for c in self.critics]
-        action, log_prob = self.actor.sample(batch.obs, self.generator)
+        action, log_prob, mode = self.actor.sample_with_mode(batch.obs, self.generator)
         self.critics.requires_grad_(False)
         q = torch.stack(
             [c.value(f, action, self.generator) for c, f in zip(self.critics, features)]
@@ -257,7 +261,8 @@ class DroQ:
         loss = (alpha * log_prob - q).mean()
         if self.config.bc_weight and demonstrated:
             scale = self.config.bc_weight * q.detach().abs().mean()
-            loss = loss + scale * self.bc_loss(batch, demonstrated)
+            demonstration = batch.action[:demonstrated]
+            loss = loss + scale * imitation_error(mode[:demonstrated], demonstration)
         self.actor_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_optimizer.step()

@@ -201,13 +201,20 @@ class Actor(nn.Module):
         self, flat: torch.Tensor, generator: torch.Generator | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised action and its log-probability (B,)."""
+        action, log_prob, _ = self.sample_with_mode(flat, generator)
+        return action, log_prob
+
+    def sample_with_mode(
+        self, flat: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``sample``'s action and log-probability, and ``mode``'s action, of one forward pass."""
         mean, log_std = self(flat)
         noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
         pre_tanh = mean + noise * log_std.exp()
         gaussian = -0.5 * noise.square() - log_std - 0.5 * math.log(2.0 * math.pi)
         # log(1 - tanh(u)^2), written to stay finite for large |u|
         squash = 2.0 * (math.log(2.0) - pre_tanh - F.softplus(-2.0 * pre_tanh))
-        return torch.tanh(pre_tanh), (gaussian - squash).sum(dim=-1)
+        return torch.tanh(pre_tanh), (gaussian - squash).sum(dim=-1), torch.tanh(mean)
 
     def mode(self, flat: torch.Tensor) -> torch.Tensor:
         """The evaluation action tanh(mean)."""
