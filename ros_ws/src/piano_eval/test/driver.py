@@ -9,11 +9,9 @@ the test) have matched its command publisher, so none of them misses the first c
 """
 
 import argparse
-import sys
 import time
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 
 from piano_interfaces.msg import HandCommand, KeyboardState
 from piano_score import ros_graph
@@ -35,20 +33,21 @@ def command(step: int) -> list[float]:
     return position
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--wait-for-subscribers", type=int, default=1)
-    args = parser.parse_args()
-    rclpy.init()
+def make_driver(wait_for_subscribers: int):
+    """The driver node, once ``wait_for_subscribers`` have matched its command publisher.
+
+    Raises:
+        TimeoutError: they did not within 30 s.
+    """
     node = rclpy.create_node("driver")
     publisher = node.create_publisher(
         HandCommand, ros_graph.TOPIC_COMMAND, ros_graph.STEP_HISTORY_QOS
     )
     deadline = time.monotonic() + 30
-    while publisher.get_subscription_count() < args.wait_for_subscribers:
+    while publisher.get_subscription_count() < wait_for_subscribers:
         if time.monotonic() > deadline:
-            print("driver: too few subscribers", file=sys.stderr)
-            return 1
+            node.destroy_node()
+            raise TimeoutError("too few subscribers")
         time.sleep(0.01)
     answered = set()
 
@@ -64,15 +63,17 @@ def main() -> int:
     node.create_subscription(
         KeyboardState, ros_graph.TOPIC_KEYBOARD, on_keyboard, ros_graph.STEP_QOS
     )
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return node
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--wait-for-subscribers", type=int, default=1)
+    args = parser.parse_args()
+    ros_graph.run_node(
+        "driver", lambda: make_driver(args.wait_for_subscribers), startup_errors=(TimeoutError,)
+    )
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
