@@ -1,7 +1,6 @@
 """The learner: transitions from the graph's streams, and DroQ from a recorded performance."""
 
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -109,19 +108,16 @@ def wait_for_recorded_episode(bag, steps: int, timeout: float) -> None:
     """Until the bag being recorded holds an episode's START and END and most of its steps."""
     from collections import Counter
 
-    from piano_eval.bag import BagDamagedWarning, read_messages
+    from piano_eval.bag import read_so_far
     from piano_policy.transitions import stream_topics
 
     topics = stream_topics()
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if any(bag.glob("*.mcap")):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", BagDamagedWarning)
-                counts = Counter(m.topic for m in read_messages(bag, topics))
-            per_step = [counts[t] for t in topics if not t.endswith("/episode")]
-            if counts["/piano/episode"] >= 2 and min(per_step) >= steps - 3:
-                return
+        counts = Counter(m.topic for m in read_so_far(bag, topics))
+        per_step = [counts[t] for t in topics if not t.endswith("/episode")]
+        if counts["/piano/episode"] >= 2 and min(per_step) >= steps - 3:
+            return
         time.sleep(0.1)
     raise AssertionError(f"{bag}: the recorder did not get the episode in {timeout} s")
 

@@ -21,6 +21,7 @@ from piano_eval.bag import (
     QosProfile,
     info,
     read_messages,
+    read_so_far,
     recover,
 )
 
@@ -84,6 +85,20 @@ def test_every_truncation_yields_the_messages_of_the_complete_chunks(numbered_ba
         assert len(damage) == 1 and damage[0].messages_read == complete
         assert damage[0].offset <= cut
         assert "truncated" in damage[0].reason or "magic" in damage[0].reason
+
+
+def test_a_bag_being_recorded_reads_its_prefix_without_warning(numbered_bag, tmp_path):
+    bag, written = numbered_bag
+    recording = tmp_path / "recording"
+    assert read_so_far(recording) == []  # the recorder has not created it yet
+    recording.mkdir()
+    assert read_so_far(recording) == []  # nor its first file
+    cut = truncated_copy(bag, chunk_ends(bag / "numbered_0.mcap")[6] + 10, tmp_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = read_so_far(cut, ["/piano/count"])
+    assert [m.data for m in got] == [d for t, _, d in written[:7] if t == "/piano/count"]
+    assert [m.data for m in read_so_far(bag)] == [data for _, _, data in written]
 
 
 def test_strict_reading_raises_after_the_prefix(numbered_bag, tmp_path):

@@ -4,7 +4,6 @@ import signal
 import struct
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import pytest
@@ -14,7 +13,7 @@ from rosbags.interfaces import QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Int32
 
-from piano_eval.bag import BagDamagedWarning, BagWriter, info, read_messages, recover
+from piano_eval.bag import BagDamagedWarning, BagWriter, info, read_messages, read_so_far, recover
 
 TALKER = Path(__file__).with_name("talker.py")
 
@@ -29,18 +28,12 @@ def wait_until(condition, timeout: float, what: str) -> None:
 
 def counts_so_far(bag: Path) -> dict[str, list[int]]:
     """The Int32 values readable so far on /piano/count, by topic (the bag may be open)."""
-    if not bag.is_dir() or not any(bag.glob("*.mcap")):
-        return {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", BagDamagedWarning)
-        values: dict[str, list[int]] = {}
-        for message in read_messages(bag):
-            values.setdefault(message.topic, []).append(
-                struct.unpack_from("<i", message.data, 4)[0]
-                if message.topic == "/piano/count"
-                else 0
-            )
-        return values
+    values: dict[str, list[int]] = {}
+    for message in read_so_far(bag):
+        values.setdefault(message.topic, []).append(
+            struct.unpack_from("<i", message.data, 4)[0] if message.topic == "/piano/count" else 0
+        )
+    return values
 
 
 def test_recorder_writes_every_message_of_another_process(graph, tmp_path):

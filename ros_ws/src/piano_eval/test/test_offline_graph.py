@@ -8,7 +8,6 @@ import json
 import shutil
 import sys
 import time
-import warnings
 import wave
 from pathlib import Path
 
@@ -21,7 +20,7 @@ from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 
 from piano_eval import audio
-from piano_eval.bag import BagDamagedWarning, info, read_messages
+from piano_eval.bag import info, read_so_far
 from piano_eval.bag_ros import matching_qos
 
 TEST_DIR = Path(__file__).resolve().parent
@@ -56,15 +55,6 @@ def write_piece(path: Path) -> Path:
             track.append(mido.Message(kind, note=value, velocity=80, time=delta))
     midi.save(path)
     return path
-
-
-def readable(bag: Path) -> list:
-    """The messages readable so far (the recorder may still be writing)."""
-    if not any(bag.glob("*.mcap")):
-        return []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", BagDamagedWarning)
-        return list(read_messages(bag, TYPES))
 
 
 def wait_until(condition, timeout: float, what: str, spin=None) -> None:
@@ -134,7 +124,7 @@ def recorded_run(graph, ros_node, tmp_path):
     graph.ros2("run", "piano_sim", "sim_node", "--ros-args", "-p", "max_episodes:=1")
 
     def everyone_hears_the_sim():
-        topics = {m.topic for m in readable(bag)}
+        topics = {m.topic for m in read_so_far(bag, TYPES)}
         return (
             heard["/piano/keyboard"]
             and heard["/piano/goal"]
@@ -147,7 +137,7 @@ def recorded_run(graph, ros_node, tmp_path):
     driver = graph.start(sys.executable, TEST_DIR / "driver.py", "--wait-for-subscribers", "3")
 
     def episode_recorded():
-        ends = [m for m in readable(bag) if m.topic == "/piano/episode"]
+        ends = [m for m in read_so_far(bag, TYPES) if m.topic == "/piano/episode"]
         return live.is_file() and len(ends) == 2 and len(heard["/piano/episode"]) == 2
 
     wait_until(episode_recorded, 40, "the END event and the live report", ros_node.spin_until)
@@ -277,7 +267,7 @@ def test_a_recorder_started_after_the_episode_still_records_it_whole(graph, tmp_
                "/piano/command": HandCommand, "/piano/episode": EpisodeEvent}  # fmt: skip
 
     def steps_recorded(topic):
-        recorded = [m.data for m in readable(bag) if m.topic == topic]
+        recorded = [m.data for m in read_so_far(bag, TYPES) if m.topic == topic]
         return [deserialize_message(data, classes[topic]).step for data in recorded]
 
     wait_until(lambda: STEPS in steps_recorded("/piano/command"), 30, "the last command")

@@ -20,7 +20,7 @@ from .errors import (
 from .layout import TopicInfo, bag_files
 from .msgdef import MessageSchema, full_type_name, message_schema, type_hash
 from .qos import INFINITE_DURATION, QosProfile, qos_profiles_from_yaml, qos_profiles_to_yaml
-from .reader import BagInfo, BagMessage, info, read_messages
+from .reader import BagInfo, BagMessage, info, read_messages, read_so_far
 from .recover import RecoverReport, recover
 from .writer import COMPRESSIONS, BagWriter
 
@@ -51,6 +51,7 @@ __all__ = [
     "qos_profiles_from_yaml",
     "qos_profiles_to_yaml",
     "read_messages",
+    "read_so_far",
     "recover",
     "trim_cdr",
     "type_hash",

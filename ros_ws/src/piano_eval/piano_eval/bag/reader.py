@@ -228,6 +228,25 @@ def read_messages(
             return
 
 
+def read_so_far(bag: str | os.PathLike, topics: Iterable[str] | None = None) -> list[BagMessage]:
+    """The messages of a bag that may still be being recorded, in file (recording) order.
+
+    None until the recorder has created the bag's first MCAP file; then its readable prefix,
+    without warning that the file ends early (an open recording's last chunk is unfinished,
+    not damaged).
+
+    Args:
+        bag: a bag directory, or one of its ``.mcap`` files.
+        topics: only these topics; all if None.
+    """
+    path = Path(bag)
+    if not (path.is_file() or any(path.glob("*.mcap"))):
+        return []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagDamagedWarning)
+        return list(read_messages(path, topics))
+
+
 @dataclass(frozen=True)
 class BagInfo:
     """What a bag holds, found by reading all of it (so it also describes damaged bags).
