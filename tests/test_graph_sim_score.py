@@ -132,9 +132,12 @@ def test_realtime_mode_steps_at_20_hz_with_the_held_command(graph, ros_node):
     import time
 
     from piano_interfaces.msg import GoalWindow, HandCommand, RewardTerms
+    from piano_score.ros_graph import STEP_HISTORY_QOS
 
     rewards = subscribe(ros_node, RewardTerms, "/piano/reward")
-    goals = subscribe(ros_node, GoalWindow, "/piano/goal")
+    # with the publisher's history: on a busy machine this may match the score after its
+    # first steps, the rewards' subscription the sim before them
+    goals = subscribe(ros_node, GoalWindow, "/piano/goal", STEP_HISTORY_QOS)
     graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", "mode:=realtime")
     sim = graph.ros2("run", "piano_sim", "sim_node", "--ros-args", "-p", "mode:=realtime")
     sim.wait_for("realtime mode")

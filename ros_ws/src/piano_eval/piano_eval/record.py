@@ -99,11 +99,18 @@ class Recorder(Node):
         next_look = time.monotonic() + polling_interval
         while rclpy.ok(context=self.context):
             time.sleep(TAKE_INTERVAL_S)
-            self.take()
-            if time.monotonic() >= next_look:
-                self.discover()
-                self.parameters.poll()
-                next_look = time.monotonic() + polling_interval
+            try:
+                self.take()
+                if time.monotonic() >= next_look:
+                    self.discover()
+                    self.parameters.poll()
+                    next_look = time.monotonic() + polling_interval
+            except Exception:
+                # A SIGTERM shuts the context down at once, also in the middle of a look at
+                # the graph, whose rcl calls then fail: that is the end, not an error.
+                if rclpy.ok(context=self.context):
+                    raise
+                return
             self.writer.flush_if_due()
 
     def take(self, everything: bool = False) -> None:
