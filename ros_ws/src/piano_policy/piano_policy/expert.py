@@ -132,8 +132,7 @@ class ExpertConfig:
     servo_overshoot: float = 1.3
     """The hand joints' commands (not the thumb's or the forearm's) are set this many times
     their way from the measured position to the IK's solution: a joint's servo covers about
-    60% of a step's way in one step, so a command past the solution gets it there in about
-    one step instead of three. 1 commands the solution itself."""
+    60% of its way in one step, and with 1.3 about 80%. 1 commands the solution itself."""
     hover_height: float = 0.012
     """Height of an approaching fingertip above the black-key tops, whatever its key: its
     middle phalanx would catch on them otherwise."""
