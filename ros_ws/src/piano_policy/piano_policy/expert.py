@@ -453,9 +453,9 @@ class Expert:
             targets[descending, 2], tips[descending, 2] - config.thumb_descent
         )
         # A fingertip coming down onto its key covers only part of the way in a step.
-        touching = pressing & plan.touch[frame, fingers]
-        above = np.maximum(tips[touching, 2] - targets[touching, 2], 0.0)
-        targets[touching, 2] -= config.touch_overshoot * above
+        coming_down = pressing & plan.touch[frame, fingers]
+        above = np.maximum(tips[coming_down, 2] - targets[coming_down, 2], 0.0)
+        targets[coming_down, 2] -= config.touch_overshoot * above
         # A low fingertip with somewhere else to go lifts before it moves: it would catch on
         # the keys on its way.
         low = tips[:, 2] < _BLACK_TOP + _LIFT_CLEARANCE
