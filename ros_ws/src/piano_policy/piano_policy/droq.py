@@ -188,10 +188,9 @@ class DroQ:
             "q": q,
         }
 
-    def bc_loss(self, batch: Batch, rows: int | None = None) -> torch.Tensor:
-        """Mean over the batch (its first ``rows``) and the action dimensions of
-        (tanh(mean(s)) − a_demo)²."""
-        return imitation_error(self.actor.mode(batch.obs[:rows]), batch.action[:rows])
+    def bc_loss(self, batch: Batch) -> torch.Tensor:
+        """Mean over the batch and the action dimensions of (tanh(mean(s)) − a_demo)²."""
+        return imitation_error(self.actor.mode(batch.obs), batch.action)
 
     def bc_update(self, batch: Batch) -> torch.Tensor:
         """One behaviour-cloning step of the actor on demonstrated (obs, action); returns the

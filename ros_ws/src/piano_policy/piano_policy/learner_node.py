@@ -19,7 +19,6 @@ import numpy as np
 import torch
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -38,15 +37,10 @@ from piano_sim.physics import ctrl_range
 from piano_sim.scene import SceneConfig
 
 TOPIC_CHECKPOINT = f"{ros_graph.NAMESPACE}/checkpoint"
-# The announcements are kept for a listener that matches late, as the step streams are (a
+# The announcements are latched like the episode events, for a listener that matches late (a
 # recorder takes them; the first comes right after cloning, at start-up). A following policy
 # node listens VOLATILE: it takes the checkpoints announced after it started.
-CHECKPOINT_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+CHECKPOINT_QOS = ros_graph.EPISODE_QOS
 MESSAGE_TYPES = (JointState, KeyboardState, GoalWindow, HandCommand, RewardTerms, EpisodeEvent)
 
 

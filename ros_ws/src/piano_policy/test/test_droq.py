@@ -131,8 +131,9 @@ def test_bc_weight_pulls_the_actor_to_the_demonstrated_rows_only_when_set(
         batch = agent.batch(vars(batch_rows))
         for _ in range(30):
             agent.update(batch, demonstrated)
+        demonstrated_rows = agent.batch({k: v[:16] for k, v in vars(batch_rows).items()})
         with torch.no_grad():
-            return agent.bc_loss(batch, 16).item()
+            return agent.bc_loss(demonstrated_rows).item()
 
     plain = clone_error(0.0, 16)
     # the untrained critics' values are small, so a large weight is needed for a strong pull
