@@ -173,7 +173,8 @@ class ExpertConfig:
     thumb plays: the thumb presses only towards the palm, and gets below a white key's top
     only from this far in (its rest place is 7.8 cm in)."""
     hand_clearance: float = 0.03
-    """Least gap between the two hands' innermost fingertips along the keyboard."""
+    """Least gap along the keyboard between the two hands' innermost fingertips as planned:
+    one with a key over its key, a resting one anywhere in its box."""
     ik: IKConfig = field(default_factory=IKConfig)
     """The IK solver's settings."""
 
@@ -595,29 +596,26 @@ class Expert:
         high = np.stack([x_box[..., 1], y + y_slack, z_high], axis=-1)
         return low, high
 
-    def _anchors(self, state: np.ndarray, key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Where each forearm lets its fingers press their keys, and whether it has any.
+    def _anchors(self, state: np.ndarray, key: np.ndarray) -> np.ndarray:
+        """Where each forearm (tx, ty) lets its fingers press their keys, per step (S, 2, 2).
 
-        Returns the forearm (tx, ty) per step and hand (S, 2, 2) and the hands that have a key
-        to go to (S, 2). One IK solve per distinct set of finger states and keys; an idle hand
-        already goes where it plays next.
+        One IK solve per distinct set of finger states and keys; an idle hand already goes
+        where it plays next.
         """
-        num_steps = len(state)
-        anchor = np.zeros((num_steps, len(HAND_SIDES), 2))
-        busy = np.zeros((num_steps, len(HAND_SIDES)), bool)
+        anchor = np.zeros((len(state), len(HAND_SIDES), 2))
         for hand in range(len(HAND_SIDES)):
             fingers = _fingers_of(hand)
-            busy[:, hand] = (key[:, fingers] >= 0).any(axis=1)
+            busy = (key[:, fingers] >= 0).any(axis=1)
             cache: dict[tuple, np.ndarray] = {}
-            for step in np.flatnonzero(busy[:, hand]):
+            for step in np.flatnonzero(busy):
                 context = (state[step, fingers].tobytes(), key[step, fingers].tobytes())
                 if context not in cache:
                     cache[context] = self._reach(hand, state[step, fingers], key[step, fingers])
                 anchor[step, hand] = cache[context]
             anchor[:, hand] = _fill_idle(
-                anchor[:, hand], busy[:, hand], np.array([0.0, self.config.forearm_depth])
+                anchor[:, hand], busy, np.array([0.0, self.config.forearm_depth])
             )
-        return anchor, busy
+        return anchor
 
     def _reach(self, hand: int, state: np.ndarray, key: np.ndarray) -> np.ndarray:
         """The forearm (tx, ty) from which the hand presses all its fingers' keys best."""
@@ -653,8 +651,7 @@ class Expert:
         """The targets and forearm commands of every step."""
         num_steps = len(self.trajectory) + 1
         state, key, touch = finger_states(self.presses, num_steps, self.config)
-        anchor, busy = self._anchors(state, key)
-        anchor = self._separate_hands(anchor, busy)
+        anchor = self._separate_hands(self._anchors(state, key), key)
         command = np.zeros_like(anchor)
         expected = np.zeros((num_steps + 1, len(HAND_SIDES), 2))
         for hand, ik in enumerate(self.hands):
@@ -676,17 +673,30 @@ class Expert:
             forearm_expected=expected,
         )
 
-    def _separate_hands(self, anchor: np.ndarray, busy: np.ndarray) -> np.ndarray:
-        """Moves the forearms apart where their fingertips would come closer than allowed.
+    def _separate_hands(self, anchor: np.ndarray, key: np.ndarray) -> np.ndarray:
+        """Moves the forearms apart where their innermost fingertips would come too close.
 
-        An idle hand makes all the room; two busy hands share it.
+        A fingertip with a key is over its key, one without at its resting place, widened
+        inwards by its box's slack across the keyboard. An idle hand makes all the room; two
+        busy hands share it, unless both innermost fingertips are on keys: no move of the
+        forearms parts those.
         """
-        right_inner = self._resting_y[_fingers_of(0)].min() - _REST_Y_SLACK.max()
-        left_inner = self._resting_y[_fingers_of(1)].max() + _REST_Y_SLACK.max()
-        anchor = anchor.copy()
-        gap = (right_inner + anchor[:, 0, 0]) - (left_inner + anchor[:, 1, 0])
+        has_key = key >= 0
+        hand_of_finger = np.arange(NUM_FINGERS) // FINGERS_PER_HAND
+        inwards = np.where(hand_of_finger == 0, -1.0, 1.0)  # the right hand plays higher
+        resting = self._resting_y + anchor[:, hand_of_finger, 0]
+        resting += inwards * _REST_Y_SLACK[_IS_THUMB.astype(int)]
+        y = np.where(has_key, KEY_POSITIONS[np.maximum(key, 0), 1], resting)
+        right, left = _fingers_of(0), _fingers_of(1)
+        right_inner = y[:, right].argmin(axis=1)
+        left_inner = y[:, left].argmax(axis=1)
+        rows = np.arange(len(y))
+        gap = y[:, right][rows, right_inner] - y[:, left][rows, left_inner]
         overlap = np.maximum(self.config.hand_clearance - gap, 0.0)
-        right_share = np.where(busy[:, 0], np.where(busy[:, 1], 0.5, 0.0), 1.0)
+        overlap[has_key[:, right][rows, right_inner] & has_key[:, left][rows, left_inner]] = 0.0
+        right_busy, left_busy = has_key[:, right].any(axis=1), has_key[:, left].any(axis=1)
+        right_share = np.where(right_busy, np.where(left_busy, 0.5, 0.0), 1.0)
+        anchor = anchor.copy()
         anchor[:, 0, 0] += right_share * overlap
         anchor[:, 1, 0] -= (1.0 - right_share) * overlap
         return anchor

@@ -90,6 +90,20 @@ def test_the_forearm_keeps_a_pressing_thumb_s_white_key_its_inset_away():
     assert insets(0.0).min() < 0.082
 
 
+def test_two_thumbs_on_neighbouring_keys_keep_their_hands_where_they_press():
+    # Fur Elise's opening bars: the left thumb's A3, then the right thumb's C4, a minor third
+    # apart; the resting fingers are far away on the outer sides of the hands.
+    a3, c4 = 36, 39
+    piece = trajectory(40, [(a3, 5, 10, 20), (c4, 0, 14, 24)])
+    plan = Expert(piece, make_env(piece, seed=0).physics).plan
+    for hand, thumb, side, key in ((0, 0, 1.0, c4), (1, 5, -1.0, a3)):
+        pressing = plan.state[:, thumb] == 2
+        inset = (KEY_POSITIONS[key, 1] - plan.forearm_expected[1:, hand, 0][pressing]) * side
+        assert inset[:-1].min() > 0.088, (hand, inset)  # the last press step lifts already
+    episode = play(piece)
+    assert np.array_equal(episode.key_activation, episode.goal_keys)
+
+
 def first_steps(piece, steps, **config):
     """The expert of ``config`` plays ``steps`` steps of ``piece``: it and the environment."""
     env = make_env(piece, seed=0)
