@@ -15,15 +15,10 @@ from std_msgs.msg import Int32
 
 from piano_eval.bag import BagDamagedWarning, BagWriter, info, read_messages, read_so_far, recover
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from waiting import wait_until  # noqa: E402
+
 TALKER = Path(__file__).with_name("talker.py")
-
-
-def wait_until(condition, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.05)
 
 
 def counts_so_far(bag: Path) -> dict[str, list[int]]:

@@ -7,7 +7,6 @@ the recorder run as separate processes in one ROS domain; the test process liste
 import json
 import shutil
 import sys
-import time
 import wave
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from piano_eval.bag_ros import matching_qos
 TEST_DIR = Path(__file__).resolve().parent
 sys.path.insert(0, str(TEST_DIR))
 from driver import command  # noqa: E402
+from waiting import wait_until  # noqa: E402
 
 STEPS = 41  # a 2 s piece at 20 Hz: int(2.0 * 20 + 1) frames
 TYPES = {
@@ -55,17 +55,6 @@ def write_piece(path: Path) -> Path:
             track.append(mido.Message(kind, note=value, velocity=80, time=delta))
     midi.save(path)
     return path
-
-
-def wait_until(condition, timeout: float, what: str, spin=None) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        if spin is None:
-            time.sleep(0.05)
-        else:
-            spin(lambda: False, timeout=0.05)
 
 
 def once_per_step(messages: list, msg_class) -> list:
