@@ -80,10 +80,11 @@ class Recorder(Node):
     Args:
         writer: the open bag.
         wants: tells whether a topic is to be recorded.
+        context: the rclpy context; the default one if None.
     """
 
-    def __init__(self, writer: BagWriter, wants):
-        super().__init__("recorder", start_parameter_services=False)
+    def __init__(self, writer: BagWriter, wants, context=None):
+        super().__init__("recorder", context=context, start_parameter_services=False)
         self.writer = writer
         self._wants = wants
         self._publishers_of: dict[str, set[str]] = {}

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import pytest
+import rclpy
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability, QosReliability
@@ -14,6 +15,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Int32
 
 from piano_eval.bag import BagDamagedWarning, BagWriter, info, read_messages, read_so_far, recover
+from piano_eval.record import Recorder
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from waiting import wait_until  # noqa: E402
@@ -78,6 +80,41 @@ def test_recorder_writes_every_message_of_another_process(graph, tmp_path):
     # taken in batches, written in order of arrival across the topics
     log_times = [message.log_time for _, _, message in in_file_order]
     assert log_times == sorted(log_times)
+
+
+class FailingLook(Recorder):
+    """A recorder whose second look at the graph shuts its context down or fails."""
+
+    def __init__(self, *args, shut_down: bool, **kwargs):
+        self.looks, self.shut_down = 0, shut_down
+        super().__init__(*args, **kwargs)
+
+    def discover(self):
+        self.looks += 1
+        if self.looks == 2:
+            if not self.shut_down:
+                raise ValueError("a real failure")
+            rclpy.shutdown(context=self.context)  # what a SIGTERM does, at any moment
+        super().discover()
+
+
+@pytest.mark.parametrize("shut_down", [True, False], ids=["shut down", "failure"])
+def test_a_shutdown_during_a_look_at_the_graph_ends_the_recording(graph, tmp_path, shut_down):
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=graph.domain_id)
+    writer = BagWriter(tmp_path / "run")
+    recorder = FailingLook(writer, lambda topic: True, context=context, shut_down=shut_down)
+    try:
+        if shut_down:
+            recorder.run(polling_interval=0.0)  # the rcl calls after the shutdown fail
+        else:
+            with pytest.raises(ValueError, match="a real failure"):
+                recorder.run(polling_interval=0.0)
+        assert recorder.looks == 2
+    finally:
+        recorder.destroy_node()
+        writer.close()
+        rclpy.try_shutdown(context=context)
 
 
 def test_killed_recorder_leaves_a_readable_prefix(graph, tmp_path):
