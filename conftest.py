@@ -85,7 +85,11 @@ def ros_node(graph):
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=graph.domain_id)
-    node = rclpy.create_node(f"test_{os.getpid()}", context=context)
+    # No parameter services: a recorder asks every node for its parameters, and this node,
+    # spun only while a test waits, would answer after the recorder has gone.
+    node = rclpy.create_node(
+        f"test_{os.getpid()}", context=context, start_parameter_services=False
+    )
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
 
