@@ -36,6 +36,7 @@ from piano_sim.piano import IS_BLACK_KEY, KEY_HALF_SIZE, KEY_POSITIONS
 
 FINGERS_PER_HAND = len(FINGERTIP_BODIES)
 _IS_THUMB = np.arange(NUM_FINGERS) % FINGERS_PER_HAND == 0
+_HAND_OF_FINGER = np.arange(NUM_FINGERS) // FINGERS_PER_HAND
 
 # Keyboard geometry (m).
 _KEY_TOP = KEY_POSITIONS[:, 2] + KEY_HALF_SIZE[:, 2]
@@ -659,8 +660,7 @@ class Expert:
             command[:, hand], expected[:, hand] = dynamics[hand].plan(
                 anchor[:, hand], self.config.forearm_horizon, ik.lower[columns], ik.upper[columns]
             )
-        hand_of_finger = np.arange(NUM_FINGERS) // FINGERS_PER_HAND
-        rest_y = self._resting_y + expected[1:, hand_of_finger, 0]
+        rest_y = self._resting_y + expected[1:, _HAND_OF_FINGER, 0]
         low, high = self._boxes(np.where(touch, _RELEASE, state), key, rest_y, reach=False)
         return Plan(
             state=state,
@@ -682,19 +682,19 @@ class Expert:
         forearms parts those.
         """
         has_key = key >= 0
-        hand_of_finger = np.arange(NUM_FINGERS) // FINGERS_PER_HAND
-        inwards = np.where(hand_of_finger == 0, -1.0, 1.0)  # the right hand plays higher
-        resting = self._resting_y + anchor[:, hand_of_finger, 0]
+        inwards = np.where(_HAND_OF_FINGER == 0, -1.0, 1.0)  # the right hand plays higher
+        resting = self._resting_y + anchor[:, _HAND_OF_FINGER, 0]
         resting += inwards * _REST_Y_SLACK[_IS_THUMB.astype(int)]
         y = np.where(has_key, KEY_POSITIONS[np.maximum(key, 0), 1], resting)
         right, left = _fingers_of(0), _fingers_of(1)
-        right_inner = y[:, right].argmin(axis=1)
-        left_inner = y[:, left].argmax(axis=1)
+        right_y, left_y = y[:, right], y[:, left]
+        right_key, left_key = has_key[:, right], has_key[:, left]
         rows = np.arange(len(y))
-        gap = y[:, right][rows, right_inner] - y[:, left][rows, left_inner]
+        right_inner, left_inner = right_y.argmin(axis=1), left_y.argmax(axis=1)
+        gap = right_y[rows, right_inner] - left_y[rows, left_inner]
         overlap = np.maximum(self.config.hand_clearance - gap, 0.0)
-        overlap[has_key[:, right][rows, right_inner] & has_key[:, left][rows, left_inner]] = 0.0
-        right_busy, left_busy = has_key[:, right].any(axis=1), has_key[:, left].any(axis=1)
+        overlap[right_key[rows, right_inner] & left_key[rows, left_inner]] = 0.0
+        right_busy, left_busy = right_key.any(axis=1), left_key.any(axis=1)
         right_share = np.where(right_busy, np.where(left_busy, 0.5, 0.0), 1.0)
         anchor = anchor.copy()
         anchor[:, 0, 0] += right_share * overlap
