@@ -4,7 +4,10 @@ Each piece is played for one full episode by ``piano_policy.expert.Expert`` in t
 environment (``piano_sim.env.make_env``, default options) and scored frame by frame with
 ``piano_eval.metrics.precision_recall_f1``, as RoboPianist evaluates a policy.
 
-Usage: python bench/expert_f1.py [--pieces twinkle fur_elise ...] [--json OUT.json]
+With ``--search`` the expert's forearm commands are searched through a copy of the simulation
+as it plays (``piano_policy.forearm_search``, about 50 simulated steps per step played).
+
+Usage: python bench/expert_f1.py [--pieces twinkle fur_elise ...] [--search] [--json OUT.json]
 """
 
 import argparse
@@ -21,6 +24,7 @@ for _package in ("piano_sim", "piano_score", "piano_eval", "piano_policy"):
 
 from piano_eval.metrics import precision_recall_f1  # noqa: E402
 from piano_policy.expert import Expert, play_episode  # noqa: E402
+from piano_policy.forearm_search import ForearmSearch  # noqa: E402
 from piano_score.music import load_score, repertoire  # noqa: E402
 from piano_sim.env import make_env  # noqa: E402
 
@@ -36,14 +40,16 @@ _COLUMNS = (
 )
 
 
-def score_piece(piece: str) -> dict:
-    """Plays ``piece`` once with the expert; its key and sustain P/R/F1 and timings."""
+def score_piece(piece: str, search: bool = False) -> dict:
+    """Plays ``piece`` once with the expert (its forearms searched if ``search``); its key and
+    sustain P/R/F1 and timings."""
     trajectory = load_score(piece).trajectory()
     env = make_env(trajectory, seed=0)
     start = time.perf_counter()
     expert = Expert(trajectory, env.physics)
+    player = ForearmSearch(expert, env.physics) if search else expert
     planned = time.perf_counter()
-    episode = play_episode(env, expert, seed=0)
+    episode = play_episode(env, player, seed=0)
     played = time.perf_counter()
     key = precision_recall_f1(episode.goal_keys, episode.key_activation)
     sustain = precision_recall_f1(
@@ -66,13 +72,14 @@ def main(argv=None) -> int:
     """Scores the pieces named on the command line (default: the whole repertoire)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pieces", nargs="+", default=None, help="default: the repertoire")
+    parser.add_argument("--search", action="store_true", help="search the forearm commands")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     args = parser.parse_args(argv)
     pieces = args.pieces or repertoire()
     results = {}
     print(f"{'piece':28s}" + "".join(f"{name:>8s}" for name, _ in _COLUMNS))
     for piece in pieces:
-        results[piece] = score_piece(piece)
+        results[piece] = score_piece(piece, args.search)
         print(
             f"{piece:28s}" + "".join(f"{results[piece][k]:8.3f}" for _, k in _COLUMNS),
             flush=True,

@@ -22,14 +22,13 @@ and let up at offset - release_lead; a key and a finger always get at least one 
 step between presses.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from piano_policy.forearm import ForearmDynamics
 from piano_policy.ik import HandIK, IKConfig
 from piano_score.trajectory import NUM_FINGERS, NUM_KEYS, NoteTrajectory
-from piano_sim.actions import actuator_to_canonical
 from piano_sim.hands import FINGERTIP_BODIES, FOREARM_TX, FOREARM_TY, HAND_SIDES
 from piano_sim.physics import SUSTAIN_RANGE
 from piano_sim.piano import IS_BLACK_KEY, KEY_HALF_SIZE, KEY_POSITIONS
@@ -391,13 +390,37 @@ class Expert:
             [ik.fingertips(pose)[:, 1] for ik, pose in zip(self.hands, self._nominal, strict=True)]
         )
         self.presses = finger_presses(trajectory, self.config)
-        self.plan = self._plan(
-            [ForearmDynamics.of(physics.model, side, physics.n_substeps) for side in HAND_SIDES]
-        )
+        self._forearm_dynamics = [
+            ForearmDynamics.of(physics.model, side, physics.n_substeps) for side in HAND_SIDES
+        ]
+        self._first_plan = self._plan(self._forearm_dynamics)
+        self.plan = self._first_plan
 
     def __len__(self) -> int:
         """Steps of the piece."""
         return len(self.trajectory)
+
+    def shift_forearms(self, offsets: np.ndarray) -> None:
+        """Adds ``offsets`` (T + 1, 2), in m, to the two hands' forearm_tx commands of the plan
+        as first made, and predicts the forearms under them; the fingertip targets stay.
+
+        Raises:
+            ExpertError: the offsets are not one (right, left) pair per step of the plan.
+        """
+        offsets = np.asarray(offsets, dtype=np.float64)
+        first = self._first_plan
+        if offsets.shape != first.forearm_command.shape[:2]:
+            raise ExpertError(
+                f"expected forearm offsets of shape {first.forearm_command.shape[:2]}, "
+                f"got {offsets.shape}"
+            )
+        command = first.forearm_command.copy()
+        command[:, :, 0] += offsets
+        expected = np.stack(
+            [dynamics.rollout(command[:, hand]) for hand, dynamics in
+             enumerate(self._forearm_dynamics)], axis=1
+        )  # fmt: skip
+        self.plan = replace(first, forearm_command=command, forearm_expected=expected)
 
     def act(self, step: int, joint_positions: np.ndarray) -> np.ndarray:
         """The command of control step ``step``, from the measured joint positions.
@@ -736,12 +759,15 @@ class Episode:
     goal_sustain: np.ndarray
 
 
-def play_episode(env, expert: Expert, seed: int | None = None) -> Episode:
+def play_episode(env, expert, seed: int | None = None) -> Episode:
     """Plays one full episode of ``env`` (a ``piano_sim.env.PianoEnv``) with ``expert``.
+
+    The commands are applied as given (``env.step_command``), as the graph's simulator applies
+    them.
 
     Args:
         env: the environment, built for the expert's piece (its physics read by the expert).
-        expert: the expert.
+        expert: an ``Expert``, or anything with its ``act(step, joint_positions)``.
         seed: the reset seed.
     """
     physics = env.physics
@@ -749,9 +775,7 @@ def play_episode(env, expert: Expert, seed: int | None = None) -> Episode:
     keys, sustain, goal_keys, goal_sustain = [], [], [], []
     for step in range(env.num_steps):
         command = expert.act(step, physics.joint_positions)
-        _, _, terminated, truncated, info = env.step(
-            actuator_to_canonical(command, physics.ctrl_range)
-        )
+        _, _, terminated, truncated, info = env.step_command(command)
         keys.append(info["key_activation"])
         sustain.append(info["sustain_activation"])
         goal_keys.append(info["goal_keys"])

@@ -4,6 +4,13 @@ It prepares the piece exactly as the score node does (the same ScoreConfig param
 plans it once; for each KeyboardState (episode, step) it takes the JointState of the same
 stamp, asks the expert for the command of that step and publishes it. Goal windows that differ
 from its own plan (the score node plays another piece) are reported, once per episode.
+
+With ``forearm_search`` the forearm commands are searched as in-process
+(``piano_policy.forearm_search``, settings ``search.window`` ...): the node steps its own copy
+of the scene with the commands it publishes, the state the search starts from. As long as the
+measured joints are the copy's, bit for bit, it plays what the in-process search plays; where
+they differ (the sim node has other scene options, or a hand offset) it says so and plays the
+plan for the rest of the episode.
 """
 
 import numpy as np
@@ -11,6 +18,7 @@ from rclpy.node import Node
 
 from piano_interfaces.msg import HandCommand
 from piano_policy.expert import Expert, ExpertError
+from piano_policy.forearm_search import ForearmSearch, SearchConfig
 from piano_policy.graph_state import stamp_ns
 from piano_policy.player_topics import create_player_endpoints
 from piano_score import goal_message, ros_graph
@@ -32,6 +40,12 @@ class ExpertNode(Node):
         physics = PianoPhysics(SceneConfig(reduced_action_space=reduced))
         self.joint_names = physics.joint_names
         self.expert = Expert(self.trajectory, physics)
+        search = self.declare_parameter("forearm_search", False).value
+        search_config = ros_graph.declare_config(self, SearchConfig(), prefix="search.")
+        # the search watches `physics`, which this node steps with its own commands
+        self.search = ForearmSearch(self.expert, physics, search_config) if search else None
+        self.physics = physics
+        self.searching = search
         self.joints = {}
         self.pending = {}
         self.last_answer = None
@@ -84,10 +98,31 @@ class ExpertNode(Node):
             )
 
     def answer(self, keyboard, positions):
-        command = self.expert.act(keyboard.step, positions)
+        command = self._search_act(keyboard, positions) if self.search else None
+        if command is None:
+            command = self.expert.act(keyboard.step, positions)
         msg = HandCommand(episode=keyboard.episode, step=keyboard.step, position=command.tolist())
         self.publisher.publish(msg)
         self.last_answer = msg
+
+    def _search_act(self, keyboard, positions):
+        """The search's command, or None where the copy of the scene no longer matches."""
+        if keyboard.step == 0:
+            self.physics.reset()
+            self.searching = True
+        if self.searching and not np.array_equal(self.physics.joint_positions, positions):
+            self.searching = False
+            self.get_logger().warning(
+                f"episode {keyboard.episode}: at step {keyboard.step} the sim's joints are not "
+                "the expert's copy of the scene (other scene options or a hand offset?); "
+                "playing the plan without the forearm search until the episode ends"
+            )
+            self.expert.shift_forearms(np.zeros_like(self.search.offsets))
+        if not self.searching:
+            return None
+        command = self.search.act(keyboard.step, positions)
+        self.physics.step(command)
+        return command
 
 
 def main(args=None):

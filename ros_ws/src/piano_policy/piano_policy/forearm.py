@@ -56,6 +56,16 @@ class ForearmDynamics:
             position = position + h * velocity
         return position, velocity
 
+    def rollout(self, commands: np.ndarray) -> np.ndarray:
+        """Positions (S + 1, 2) at the start of each step under ``commands`` (S, 2), from rest
+        at zero."""
+        positions = np.zeros((len(commands) + 1, 2))
+        position, velocity = np.zeros(2), np.zeros(2)
+        for step, command in enumerate(commands):
+            position, velocity = self.step(position, velocity, command)
+            positions[step + 1] = position
+        return positions
+
     def plan(
         self, reference: np.ndarray, horizon: int, lower: np.ndarray, upper: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:

@@ -1,4 +1,5 @@
-"""The scripted expert: its plan of presses, and what it plays in the real environment."""
+"""The scripted expert: its plan of presses, what it plays in the real environment, and its
+forearm search."""
 
 import subprocess
 import sys
@@ -8,13 +9,13 @@ import pytest
 
 from piano_eval.metrics import precision_recall_f1
 from piano_policy.expert import Expert, ExpertConfig, ExpertError, finger_presses, play_episode
+from piano_policy.forearm_search import ForearmSearch, SearchConfig
 from piano_score.music import load_score
 from piano_score.trajectory import NUM_KEYS, NoteTrajectory
-from piano_sim.actions import actuator_to_canonical
 from piano_sim.env import make_env
 from piano_sim.piano import IS_BLACK_KEY, KEY_HALF_SIZE, KEY_POSITIONS
 
-C4, D4_SHARP, F5, G5 = 39, 42, 56, 58
+A2, E3, A3, C4, D4_SHARP, F5, G5 = 24, 31, 36, 39, 42, 56, 58
 
 
 def trajectory(num_frames, notes, sustain=()):
@@ -93,10 +94,9 @@ def test_the_forearm_keeps_a_pressing_thumb_s_white_key_its_inset_away():
 def test_two_thumbs_on_neighbouring_keys_keep_their_hands_where_they_press():
     # Fur Elise's opening bars: the left thumb's A3, then the right thumb's C4, a minor third
     # apart; the resting fingers are far away on the outer sides of the hands.
-    a3, c4 = 36, 39
-    piece = trajectory(40, [(a3, 5, 10, 20), (c4, 0, 14, 24)])
+    piece = trajectory(40, [(A3, 5, 10, 20), (C4, 0, 14, 24)])
     plan = Expert(piece, make_env(piece, seed=0).physics).plan
-    for hand, thumb, side, key in ((0, 0, 1.0, c4), (1, 5, -1.0, a3)):
+    for hand, thumb, side, key in ((0, 0, 1.0, C4), (1, 5, -1.0, A3)):
         pressing = plan.state[:, thumb] == 2
         inset = (KEY_POSITIONS[key, 1] - plan.forearm_expected[1:, hand, 0][pressing]) * side
         assert inset[:-1].min() > 0.088, (hand, inset)  # the last press step lifts already
@@ -111,7 +111,7 @@ def first_steps(piece, steps, **config):
     expert = Expert(piece, env.physics, ExpertConfig(**config))
     for step in range(steps):
         command = expert.act(step, env.physics.joint_positions)
-        env.step(actuator_to_canonical(command, env.physics.ctrl_range))
+        env.step_command(command)
     return expert, env
 
 
@@ -124,7 +124,7 @@ def test_the_hand_joints_are_commanded_past_their_solution_to_get_there_in_a_ste
         ik = expert.hands[0]
         before = ik.actuator_coordinates(env.physics.joint_positions)
         command = expert.act(0, env.physics.joint_positions)
-        env.step(actuator_to_canonical(command, env.physics.ctrl_range))
+        env.step_command(command)
         after = ik.actuator_coordinates(env.physics.joint_positions)
         runs[overshoot] = (before, command[ik.command_indices], after)
     names = expert.hands[0].actuator_names
@@ -150,7 +150,7 @@ def test_a_touching_fingertip_is_aimed_below_its_touch_target_and_does_not_press
         expert, env = first_steps(piece, 9, touch_overshoot=overshoot)
         assert expert.plan.touch[9, 1] and not expert.plan.touch[8, 1]
         command = expert.act(9, env.physics.joint_positions)
-        _, _, _, _, info = env.step(actuator_to_canonical(command, env.physics.ctrl_range))
+        _, _, _, _, info = env.step_command(command)
         assert not info["key_activation"][53]
         heights[overshoot] = env.physics.fingertip_positions[1, 2]
     key_top = KEY_POSITIONS[53, 2] + KEY_HALF_SIZE[53, 2]
@@ -219,9 +219,63 @@ def test_config_values_are_checked():
         ExpertConfig(thumb_force=-1.0)
 
 
+def test_forearm_offsets_shift_the_commands_and_the_predicted_forearm():
+    piece = trajectory(20, [(A3, 5, 5, 12)])
+    expert = Expert(piece, make_env(piece, seed=0).physics)
+    first = expert.plan
+    expert.shift_forearms(np.zeros((21, 2)))
+    np.testing.assert_array_equal(expert.plan.forearm_command, first.forearm_command)
+    np.testing.assert_array_equal(expert.plan.forearm_expected, first.forearm_expected)
+    offsets = np.zeros((21, 2))
+    offsets[8:, 1] = 0.01  # the left forearm, from step 8 on
+    expert.shift_forearms(offsets)
+    shift = expert.plan.forearm_command - first.forearm_command
+    np.testing.assert_allclose(shift[:, :, 0], offsets, atol=1e-15)
+    assert not shift[:, :, 1].any()
+    moved = expert.plan.forearm_expected[:, 1, 0] - first.forearm_expected[:, 1, 0]
+    assert not moved[:9].any() and (moved[9:] > 0).all() and moved[-1] == pytest.approx(0.01, 0.05)
+    np.testing.assert_array_equal(expert.plan.targets, first.targets)
+    with pytest.raises(ExpertError, match="forearm offsets"):
+        expert.shift_forearms(np.zeros((20, 2)))
+
+
+def test_the_search_predicts_its_windows_exactly_and_plays_a_leap_better_than_the_plan():
+    # Fur Elise's left-hand figure A2-E3-A3 (little, index, thumb), then A2 again: an octave
+    # where the hand spans about 10 cm.
+    piece = trajectory(24, [(A2, 9, 8, 11), (E3, 6, 11, 14), (A3, 5, 13, 16), (A2, 9, 17, 20)])
+    env = make_env(piece, seed=0)
+    plain = play_episode(env, Expert(piece, env.physics), seed=0)
+    search = ForearmSearch(
+        Expert(piece, env.physics), env.physics, SearchConfig(window=5, extra=0, samples=4)
+    )
+    searched = play_episode(env, search, seed=0)
+    assert [start for start, _, _ in search.scores] == [0, 5, 10, 15, 20]
+    for start, planned, chosen in search.scores:
+        assert chosen >= planned
+        # what the copy of the scene predicted is what the played scene then did
+        window = slice(start, start + 5)
+        played = precision_recall_f1(searched.goal_keys[window], searched.key_activation[window])[
+            2
+        ]
+        assert played == chosen, (start, played, chosen)
+    assert any(chosen > planned for _, planned, chosen in search.scores)
+    assert (
+        precision_recall_f1(searched.goal_keys, searched.key_activation)[2]
+        > precision_recall_f1(plain.goal_keys, plain.key_activation)[2]
+    )
+    assert search.offsets[15:20].any() and not search.offsets[20:].any()
+
+
+def test_search_config_values_are_checked():
+    for values in ({"window": 0}, {"samples": 0}, {"iterations": 0}, {"extra": -1}):
+        with pytest.raises(ExpertError):
+            SearchConfig(**values)
+
+
 def test_the_expert_modules_import_without_rclpy(subprocess_env):
     code = (
         "import sys, piano_policy.expert, piano_policy.ik, piano_policy.forearm\n"
+        "import piano_policy.forearm_search\n"
         "print(any(m.split('.')[0] == 'rclpy' for m in sys.modules))\n"
     )
     result = subprocess.run(

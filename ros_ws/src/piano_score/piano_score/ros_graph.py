@@ -49,14 +49,15 @@ EPISODE_QOS = QoSProfile(
 )
 
 
-def declare_config(node, config):
-    """Declare one ROS parameter per field of a config dataclass; return the config they give."""
+def declare_config(node, config, prefix: str = ""):
+    """Declare one ROS parameter per field of a config dataclass, each name after ``prefix``
+    (e.g. "search."); return the config they give."""
     import dataclasses
 
     values = {}
     for field in dataclasses.fields(config):
         default = getattr(config, field.name)
-        values[field.name] = node.declare_parameter(field.name, default).value
+        values[field.name] = node.declare_parameter(prefix + field.name, default).value
     return dataclasses.replace(config, **values)
 
 

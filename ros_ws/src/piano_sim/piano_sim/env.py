@@ -62,15 +62,21 @@ class PianoEnv(gymnasium.Env):
 
     def step(self, action: np.ndarray):
         """One control step with a canonical action; Gymnasium's 5-tuple."""
-        if self._goal is None:
-            raise ConfigError("call reset() before step()")
         action = np.asarray(action)
         if action.shape != self.action_space.shape:
             raise ConfigError(
                 f"action must have shape {self.action_space.shape}, got {action.shape}"
             )
+        return self.step_command(canonical_to_actuator(action, self.physics.ctrl_range))
+
+    def step_command(self, command: np.ndarray):
+        """``step`` with the command in actuator units, applied as given (as the graph's
+        simulator applies a HandCommand); the canonical action's round trip would move it in
+        its last bits."""
+        if self._goal is None:
+            raise ConfigError("call reset() before step()")
         scored = self._goal
-        result = self.task.step(canonical_to_actuator(action, self.physics.ctrl_range), scored)
+        result = self.task.step(command, scored)
         self._goal = self.task.goal()
         info = self._info(result.reward_terms)
         info["goal_keys"] = scored.keys

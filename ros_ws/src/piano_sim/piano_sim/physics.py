@@ -5,6 +5,7 @@ few fancy-indexing operations. The sustain pedal is not simulated: it is the las
 down at >= 0.5.
 """
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -38,6 +39,18 @@ KEY_TARGET_OFFSET = np.stack(
 )
 
 _INVERSE_KEY_MAX_ANGLE = 1.0 / KEY_MAX_ANGLE
+_STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+@dataclass(frozen=True)
+class PhysicsSnapshot:
+    """Everything a later control step depends on: MuJoCo's integration state (time,
+    positions, velocities, actuator activations, controls, ...), the hand offset of the
+    episode and the sustain command."""
+
+    integration_state: np.ndarray
+    hand_offset: float
+    sustain_state: float
 
 
 def _strip_namespace(name: str) -> str:
@@ -142,6 +155,7 @@ class PianoPhysics:
         """Back to the initial state, with both forearms shifted by ``hand_offset`` m in y."""
         mujoco.mj_resetData(self.model, self.data)
         self.model.body_pos[self._forearm_bodies, 1] = self._forearm_rest_y + hand_offset
+        self.hand_offset = hand_offset
         self.sustain_state = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._read_keys()
@@ -151,6 +165,30 @@ class PianoPhysics:
         self.data.ctrl[:] = command[:-1]
         self.sustain_state = float(command[-1])
         mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        self._read_keys()
+
+    def snapshot(self) -> PhysicsSnapshot:
+        """The current state, for ``restore`` on this or another instance of the same scene."""
+        state = np.empty(mujoco.mj_stateSize(self.model, _STATE_SPEC))
+        mujoco.mj_getState(self.model, self.data, state, _STATE_SPEC)
+        return PhysicsSnapshot(state, self.hand_offset, self.sustain_state)
+
+    def restore(self, snapshot: PhysicsSnapshot) -> None:
+        """Returns to ``snapshot``: the following steps are those that followed it, bit for bit.
+
+        Raises:
+            ConfigError: the snapshot is of a scene with another state size.
+        """
+        size = mujoco.mj_stateSize(self.model, _STATE_SPEC)
+        if snapshot.integration_state.shape != (size,):
+            raise ConfigError(
+                f"snapshot has {snapshot.integration_state.shape} state values, this scene {size}"
+            )
+        self.model.body_pos[self._forearm_bodies, 1] = self._forearm_rest_y + snapshot.hand_offset
+        self.hand_offset = snapshot.hand_offset
+        mujoco.mj_setState(self.model, self.data, snapshot.integration_state, _STATE_SPEC)
+        self.sustain_state = snapshot.sustain_state
+        mujoco.mj_forward(self.model, self.data)
         self._read_keys()
 
     def set_state(self, joint_positions: np.ndarray, key_state: np.ndarray) -> None:

@@ -87,6 +87,24 @@ def test_step_scores_the_goal_seen_before_acting(hand_dir, melody):
     assert info["reward_terms"]["energy"] < 0
 
 
+def test_step_command_applies_the_command_as_given(hand_dir, melody):
+    env = make_env(melody, seed=0)
+    low, high = env.physics.ctrl_range.T
+    commands = np.random.default_rng(5).uniform(low, high, (6, len(low)))
+    env.reset(seed=0)
+    for step, command in enumerate(commands):
+        _, reward, _, _, info = env.step_command(command)
+        np.testing.assert_array_equal(env.physics.data.ctrl, command[:-1])
+        np.testing.assert_array_equal(info["goal_keys"], melody.keys[step])
+        assert info["step"] == step + 1 and np.isfinite(reward)
+    # the canonical action of the same command lands on it only to its last bits
+    env.reset(seed=0)
+    env.step(actuator_to_canonical(commands[0], env.physics.ctrl_range))
+    np.testing.assert_allclose(env.physics.data.ctrl, commands[0][:-1], rtol=0, atol=1e-12)
+    with pytest.raises(ConfigError, match="shape"):
+        env.step_command(commands[0][:-1])
+
+
 def test_episode_lasts_the_trajectory_and_ends_in_truncation(hand_dir, make_trajectory):
     env = make_env(make_trajectory(7, notes=[(50, 0, 7)]), seed=0, initial_buffer_time=0.1)
     env.reset()

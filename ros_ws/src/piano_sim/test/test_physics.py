@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from piano_sim.errors import ConfigError
+from piano_sim.physics import PhysicsSnapshot, PianoPhysics
 from piano_sim.piano import KEY_POSITIONS
 
 WHITE_MAX_ANGLE = math.atan(0.01 / 0.15)
@@ -106,3 +108,39 @@ def test_reset_restores_the_initial_state_with_a_hand_offset(physics, neutral_co
     assert physics.time == 0.0 and physics.sustain_state == 0.0
     np.testing.assert_allclose(physics.data.xpos[forearms] - rest, [[0, 0.03, 0]] * 2, atol=1e-12)
     np.testing.assert_allclose(physics.joint_positions, 0.0)
+
+
+def test_a_restored_snapshot_replays_the_same_steps_bit_for_bit(physics, hand_dir):
+    commands = np.random.default_rng(3).uniform(
+        *physics.ctrl_range.T, (12, len(physics.ctrl_range))
+    )
+    physics.reset(hand_offset=0.02)
+    for command in commands[:4]:
+        physics.step(command)
+    snapshot = physics.snapshot()
+
+    def play(played):
+        states = []
+        for command in commands[4:]:
+            played.step(command)
+            states.append(np.concatenate([played.data.qpos, played.data.qvel, played.key_state]))
+        return np.array(states), played.sustain_state
+
+    first = play(physics)
+    other = PianoPhysics(hand_dir=hand_dir)
+    other.restore(snapshot)
+    assert other.hand_offset == 0.02 and other.time == pytest.approx(4 * physics.control_timestep)
+    replayed = play(other)
+    physics.restore(snapshot)
+    again = play(physics)
+    for states, sustain in (replayed, again):
+        np.testing.assert_array_equal(states, first[0])
+        assert sustain == first[1]
+    assert np.ptp(first[0], axis=0).max() > 0.01  # the hands did move
+
+
+def test_a_snapshot_of_another_size_is_refused(physics):
+    snapshot = physics.snapshot()
+    truncated = PhysicsSnapshot(snapshot.integration_state[:-1], 0.0, 0.0)
+    with pytest.raises(ConfigError, match="state values"):
+        physics.restore(truncated)
