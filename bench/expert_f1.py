@@ -7,11 +7,14 @@ environment (``piano_sim.env.make_env``, default options) and scored frame by fr
 With ``--search`` the expert's forearm commands are searched through a copy of the simulation
 as it plays (``piano_policy.forearm_search``, about 50 simulated steps per step played).
 
-Usage: python bench/expert_f1.py [--pieces twinkle fur_elise ...] [--search] [--json OUT.json]
+Usage: python bench/expert_f1.py [--pieces twinkle fur_elise ...] [--search] [--jobs N]
+       [--json OUT.json]
 """
 
 import argparse
+import functools
 import json
+import multiprocessing
 import sys
 import time
 from pathlib import Path
@@ -73,17 +76,17 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pieces", nargs="+", default=None, help="default: the repertoire")
     parser.add_argument("--search", action="store_true", help="search the forearm commands")
+    parser.add_argument("--jobs", type=int, default=1, help="pieces played at once")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     args = parser.parse_args(argv)
     pieces = args.pieces or repertoire()
     results = {}
     print(f"{'piece':28s}" + "".join(f"{name:>8s}" for name, _ in _COLUMNS))
-    for piece in pieces:
-        results[piece] = score_piece(piece, args.search)
-        print(
-            f"{piece:28s}" + "".join(f"{results[piece][k]:8.3f}" for _, k in _COLUMNS),
-            flush=True,
-        )
+    with multiprocessing.Pool(args.jobs) as pool:
+        scores = pool.imap(functools.partial(score_piece, search=args.search), pieces)
+        for piece, result in zip(pieces, scores, strict=True):
+            results[piece] = result
+            print(f"{piece:28s}" + "".join(f"{result[k]:8.3f}" for _, k in _COLUMNS), flush=True)
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2) + "\n")
     return 0

@@ -46,7 +46,8 @@ def player(args, available):
     if args.policy == "network":
         return ("piano_policy", "policy_node", {"seed": args.seed}), None
     if ("piano_policy", "expert_node") in available:
-        return ("piano_policy", "expert_node", {"piece": args.piece}), None
+        parameters = {"piece": args.piece, "forearm_search": str(args.search).lower()}
+        return ("piano_policy", "expert_node", parameters), None
     note = "the expert is not built yet: a freshly initialised network plays instead"
     return ("piano_policy", "policy_node", {"seed": args.seed}), note
 
@@ -143,12 +144,21 @@ def main(argv=None):
         "--policy", choices=["expert", "network"],
         help="who plays without a checkpoint: the IK expert (default) or a fresh network",
     )  # fmt: skip
+    parser.add_argument(
+        "--search", action="store_true",
+        help="the expert searches its forearm commands through a copy of the simulation "
+        "(better, about 50 times slower)",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, help="output directory (default: runs/PIECE-TIME)")
     parser.add_argument("--replay", type=Path, help="replay a recorded bag into a fresh evaluator")
     parser.add_argument("--no-audio", action="store_true", help="skip the WAV")
-    parser.add_argument("--timeout", type=float, default=600.0, help="seconds before giving up")
+    parser.add_argument(
+        "--timeout", type=float, help="seconds before giving up (600; 3600 with --search)"
+    )
     args = parser.parse_args(argv)
+    if args.timeout is None:
+        args.timeout = 3600.0 if args.search else 600.0
     name = args.replay.name if args.replay else Path(args.piece).stem
     out = args.out or ROOT / "runs" / f"{name}-{datetime.now():%Y%m%d-%H%M%S}"
     out.mkdir(parents=True, exist_ok=True)

@@ -45,15 +45,20 @@ def test_sim_node_lockstep_serves_every_step_once_and_rejects_bad_commands(graph
         10: [0.0] * 44,  # wrong length
         20: [float("nan")] + [0.0] * 44,  # NaN
         30: "stale",  # a command for another step
+        35: "again",  # the previous step's command once more: a repeated answer, ignored
     }
     for step in range(STEPS):
         assert ros_node.spin_until(lambda: keyboards[-1].step == step, timeout=20), sim.output
         goal_pub.publish(goal_window_message(trajectory, 0, step, 10))
         if step in bad:
-            stale = bad[step] == "stale"
-            position = commands[step].tolist() if stale else bad[step]
+            previous = bad[step] in ("stale", "again")
+            position = (
+                commands[step if bad[step] == "stale" else step - 1].tolist()
+                if previous
+                else bad[step]
+            )
             command_pub.publish(
-                HandCommand(episode=0, step=step - 1 if stale else step, position=position)
+                HandCommand(episode=0, step=step - 1 if previous else step, position=position)
             )
             # the sim must not step on a bad command
             assert not ros_node.spin_until(lambda: len(rewards) > step, timeout=0.3)

@@ -8,7 +8,8 @@ over the window by the cross-entropy method (``samples`` candidates a round, ``i
 rounds, drawn around the best so far), plays each candidate with the expert from that state on
 its own copy of the scene through the window and ``extra`` steps beyond, and keeps the offsets
 whose steps score the highest mean key F1 (the evaluation's per-frame F1), the unchanged plan
-included: a window never scores less than the expert's own on the copy.
+included: a window never scores less than the expert's own on the copy. A window the plan
+plays perfectly is not searched.
 
 The search needs the full state of the simulation (``PianoPhysics.snapshot``), so it plays
 in-process only. The copy predicts exactly what the played simulation will do when it applies
@@ -117,7 +118,7 @@ class ForearmSearch:
         best, best_offsets = planned, np.zeros((width, 2))
         mean, spread = np.zeros((width, 2)), np.full((width, 2), config.spread)
         elite = max(2, round(_ELITE_FRACTION * config.samples))
-        for _ in range(config.iterations):
+        for _ in range(config.iterations if planned < 1.0 else 0):  # nothing beats a full score
             candidates = mean + spread * self._rng.standard_normal((config.samples, width, 2))
             scores = np.array(
                 [self._score(snapshot, start, scored_end, offsets) for offsets in candidates]

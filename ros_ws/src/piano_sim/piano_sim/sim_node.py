@@ -8,7 +8,8 @@ every `republish_period` s, for nodes that joined late; consumers drop what they
 realtime: steps on a wall-clock timer with the latest valid command held.
 
 Commands of the wrong length, with NaN/inf, or for another step are rejected with a logged
-error and counted; out-of-range values are clipped to the actuator range and counted.
+error and counted; out-of-range values are clipped to the actuator range and counted. The
+command last taken, sent again (a player answering a state published again), is ignored.
 """
 
 import dataclasses
@@ -105,6 +106,7 @@ class SimNode(Node):
         self.dt_ns = int(round(task_config.control_timestep * 1e9))
         self.sim_time_ns = 0
         self.rejected = 0
+        self.taken = None  # (episode, step, position) of the last command taken
         self.clipped = 0
         self.episode = -1
         self.step_index = 0
@@ -234,6 +236,9 @@ class SimNode(Node):
         if not self.started or self.done:
             return
         step = self.step_index if self.config.mode == "lockstep" else msg.step
+        answer = (msg.episode, msg.step, list(msg.position))
+        if answer == self.taken:
+            return  # answered twice: the state was published again before the first answer came
         try:
             command, clipped = check_command(msg, self.episode, step, self.ctrl_range)
         except CommandError as error:
@@ -247,6 +252,7 @@ class SimNode(Node):
                 f"({self.clipped} so far)"
             )
         self.command = command
+        self.taken = answer
         if self.config.mode == "lockstep":
             self.try_step()
 
