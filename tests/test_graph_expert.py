@@ -8,15 +8,16 @@ from piano_score.music import export, load_score
 
 # a small search: windows of 5 steps, four candidates in one round (two windows gain)
 SEARCH = {"window": 5, "extra": 1, "samples": 4, "iterations": 1}
+SEARCH_PARAMETERS = ["forearm_search:=true"] + [f"search.{k}:={v}" for k, v in SEARCH.items()]
 
 
-@pytest.mark.parametrize("search", [False, True], ids=["plan", "forearm search"])
-def test_expert_node_gives_the_in_process_experts_commands(graph, ros_node, tmp_path, search):
+def play_the_opening(graph, ros_node, tmp_path, expert_parameters=(), sim_parameters=()):
+    """Twinkle's first two seconds through expert_node, score_node and sim_node.
+
+    Returns the trajectory, the command of each step, and the expert node.
+    """
     from piano_interfaces.msg import EpisodeEvent, HandCommand
-    from piano_policy.expert import Expert
-    from piano_policy.forearm_search import ForearmSearch, SearchConfig
     from piano_score.ros_graph import EPISODE_QOS, STEP_HISTORY_QOS
-    from piano_sim.env import make_env
 
     score = load_score("twinkle")
     piece = tmp_path / "opening.mid"
@@ -26,19 +27,22 @@ def test_expert_node_gives_the_in_process_experts_commands(graph, ros_node, tmp_
     # with the publisher's history: the graph may play its first steps before this matches
     ros_node.create_subscription(HandCommand, "/piano/command", commands.append, STEP_HISTORY_QOS)
     ros_node.create_subscription(EpisodeEvent, "/piano/episode", events.append, EPISODE_QOS)
-    parameters = [f"piece:={piece}"]
-    if search:
-        parameters += ["forearm_search:=true"] + [f"search.{k}:={v}" for k, v in SEARCH.items()]
-    arguments = [word for parameter in parameters for word in ("-p", parameter)]
-    expert_node = graph.ros2("run", "piano_policy", "expert_node", "--ros-args", *arguments)
+
+    def arguments(parameters):
+        return ["--ros-args"] + [word for p in parameters for word in ("-p", p)]
+
+    expert_node = graph.ros2("run", "piano_policy", "expert_node",
+                             *arguments([f"piece:={piece}", *expert_parameters]))  # fmt: skip
     expert_node.wait_for("expert planned 'opening'", timeout=60)
     graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={piece}")
-    sim = graph.ros2("run", "piano_sim", "sim_node", "--ros-args", "-p", "max_episodes:=1")
+    sim = graph.ros2("run", "piano_sim", "sim_node",
+                     *arguments(["max_episodes:=1", *sim_parameters]))  # fmt: skip
     ended = ros_node.spin_until(lambda: any(e.event == EpisodeEvent.END for e in events), 120)
     assert ended, sim.output + expert_node.output
     trajectory = load_trajectory(ScoreConfig(piece=str(piece)))
     last = len(trajectory) - 1
     assert ros_node.spin_until(lambda: any(c.step == last for c in commands), timeout=30)
+    assert "is not the expert's piece" not in expert_node.output
     # an answer is sent again, the same, when the sim publishes a state again (before all
     # nodes were up, or while a search took longer than the sim's republish period)
     answers = {}
@@ -46,10 +50,19 @@ def test_expert_node_gives_the_in_process_experts_commands(graph, ros_node, tmp_
         assert list(answers.setdefault(msg.step, msg).position) == list(msg.position), msg.step
     assert [c.step for c in commands] == sorted(c.step for c in commands)
     assert sorted(answers) == list(range(len(trajectory)))
-    commands = [answers[step] for step in sorted(answers)]
-    assert "is not the expert's piece" not in expert_node.output
-    assert "not the expert's copy" not in expert_node.output
+    return trajectory, [answers[step] for step in sorted(answers)], expert_node
 
+
+@pytest.mark.parametrize("search", [False, True], ids=["plan", "forearm search"])
+def test_expert_node_gives_the_in_process_experts_commands(graph, ros_node, tmp_path, search):
+    from piano_policy.expert import Expert
+    from piano_policy.forearm_search import ForearmSearch, SearchConfig
+    from piano_sim.env import make_env
+
+    trajectory, commands, expert_node = play_the_opening(
+        graph, ros_node, tmp_path, SEARCH_PARAMETERS if search else ()
+    )
+    assert "not the expert's copy" not in expert_node.output
     env = make_env(trajectory, seed=0)
     expert = Expert(trajectory, env.physics)
     player = ForearmSearch(expert, env.physics, SearchConfig(**SEARCH)) if search else expert
@@ -60,6 +73,26 @@ def test_expert_node_gives_the_in_process_experts_commands(graph, ros_node, tmp_
         env.step_command(np.asarray(msg.position))  # as the sim node applies it
     if search:
         assert any(chosen > planned for _, planned, chosen in player.scores)
+
+
+def test_the_search_gives_way_to_the_plan_where_the_sim_is_not_the_nodes_copy(
+    graph, ros_node, tmp_path
+):
+    from piano_policy.expert import Expert
+    from piano_sim.env import make_env
+
+    # the sim's hands are not gravity-compensated; the expert node's copy's are
+    trajectory, commands, expert_node = play_the_opening(
+        graph, ros_node, tmp_path, SEARCH_PARAMETERS, ["gravity_compensation:=false"]
+    )
+    assert "episode 0: at step 1 the sim's joints are not the expert's copy" in expert_node.output
+    env = make_env(trajectory, seed=0, gravity_compensation=False)
+    expert = Expert(trajectory, make_env(trajectory, seed=0).physics)
+    env.reset(seed=0)
+    for msg in commands:
+        if msg.step >= 1:  # the plan from the step the joints differed
+            assert np.array_equal(msg.position, expert.act(msg.step, env.physics.joint_positions))
+        env.step_command(np.asarray(msg.position))
 
 
 def test_expert_node_reports_a_score_of_another_piece(graph, ros_node):
