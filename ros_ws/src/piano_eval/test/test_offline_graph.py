@@ -259,7 +259,11 @@ def test_a_recorder_started_after_the_episode_still_records_it_whole(graph, tmp_
         recorded = [m.data for m in read_so_far(bag, TYPES) if m.topic == topic]
         return [deserialize_message(data, classes[topic]).step for data in recorded]
 
-    wait_until(lambda: STEPS in steps_recorded("/piano/command"), 30, "the last command")
+    # each stream's history comes when discovery matches its publisher, one after the other
+    for topic in ("/piano/command", "/piano/goal", "/piano/keyboard"):
+        wait_until(
+            lambda topic=topic: STEPS in steps_recorded(topic), 30, f"step {STEPS} of {topic}"
+        )
     wait_until(lambda: len(steps_recorded("/piano/episode")) == 2, 10, "both episode events")
     assert recorder.stop() == 0, recorder.output
     keyboard = steps_recorded("/piano/keyboard")
