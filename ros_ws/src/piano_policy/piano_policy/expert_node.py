@@ -117,7 +117,7 @@ class ExpertNode(Node):
                 "the expert's copy of the scene (other scene options or a hand offset?); "
                 "playing the plan without the forearm search until the episode ends"
             )
-            self.expert.shift_forearms(np.zeros_like(self.search.offsets))
+            self.search.restart()  # back to the plan
         if not self.searching:
             return None
         command = self.search.act(keyboard.step, positions)

@@ -92,10 +92,6 @@ class ForearmSearch:
         self._rng = np.random.default_rng(self.config.seed)
         self.expert.shift_forearms(self.offsets)
 
-    def __len__(self) -> int:
-        """Steps of the piece."""
-        return len(self.expert)
-
     def act(self, step: int, joint_positions: np.ndarray) -> np.ndarray:
         """The expert's command of ``step``, searching the window that starts there first.
 

@@ -154,8 +154,7 @@ class PianoPhysics:
     def reset(self, hand_offset: float = 0.0) -> None:
         """Back to the initial state, with both forearms shifted by ``hand_offset`` m in y."""
         mujoco.mj_resetData(self.model, self.data)
-        self.model.body_pos[self._forearm_bodies, 1] = self._forearm_rest_y + hand_offset
-        self.hand_offset = hand_offset
+        self._place_forearms(hand_offset)
         self.sustain_state = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._read_keys()
@@ -184,12 +183,16 @@ class PianoPhysics:
             raise ConfigError(
                 f"snapshot has {snapshot.integration_state.shape} state values, this scene {size}"
             )
-        self.model.body_pos[self._forearm_bodies, 1] = self._forearm_rest_y + snapshot.hand_offset
-        self.hand_offset = snapshot.hand_offset
+        self._place_forearms(snapshot.hand_offset)
         mujoco.mj_setState(self.model, self.data, snapshot.integration_state, _STATE_SPEC)
         self.sustain_state = snapshot.sustain_state
         mujoco.mj_forward(self.model, self.data)
         self._read_keys()
+
+    def _place_forearms(self, hand_offset: float) -> None:
+        """Both forearms' bodies ``hand_offset`` m in y from their rest places."""
+        self.model.body_pos[self._forearm_bodies, 1] = self._forearm_rest_y + hand_offset
+        self.hand_offset = hand_offset
 
     def set_state(self, joint_positions: np.ndarray, key_state: np.ndarray) -> None:
         """Poses the hands (``joint_names`` order) and keys (normalised), e.g. to render them."""
