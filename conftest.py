@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from piano_eval.processes import LoggedProcess
+from piano_graph.processes import LoggedProcess
 
 ROOT = Path(__file__).resolve().parent
 _domains = itertools.count()
@@ -112,3 +112,15 @@ def ros_node(graph):
 def python():
     """The interpreter running the tests (the project's venv)."""
     return sys.executable
+
+
+@pytest.fixture
+def twinkle_opening(tmp_path):
+    """(MIDI path, steps): twinkle's first 1.5 s, exported to a MIDI file of its own."""
+    from piano_score.music import export, load_score
+
+    score = load_score("twinkle")
+    path = tmp_path / "opening.mid"
+    opening = [n for n in score.notes if n.offset <= 1.5]
+    export(type(score)(notes=opening, sustain=[], name="opening"), path)
+    return path, len(load_score(str(path)).trajectory())

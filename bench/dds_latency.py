@@ -26,7 +26,7 @@ def make_node(name):
 
 
 def qos():
-    from piano_score.ros_graph import STEP_QOS
+    from piano_graph.ros_graph import STEP_QOS
 
     return STEP_QOS
 

@@ -1,7 +1,7 @@
 """How much the expert's demonstrations speed up DroQ: steps to a key F1 threshold, with and
 without them, on the same piece, seeds and budget.
 
-Records one expert performance through the graph (``./scripts/play --policy expert``), then
+Records one expert performance through the graph (``ros2 run piano_expert demonstrate``), then
 trains each seed twice in-process with piano_policy.train's Trainer: from scratch, and with the
 bag as demonstrations (behaviour-cloning pretraining, then demo_ratio of every batch from it,
 a behaviour-cloning term of weight --bc-weight in the actor loss, and a low initial temperature:
@@ -28,9 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def record_demonstration(piece: str, out: Path) -> tuple[Path, dict]:
     """The bag and report of one expert performance of ``piece`` through the graph."""
-    cmd = [ROOT / "scripts" / "play", "--piece", piece, "--policy", "expert", "--out", out,
-           "--no-audio"]  # fmt: skip
-    result = subprocess.run([str(c) for c in cmd], cwd=ROOT, capture_output=True, text=True)
+    cmd = ["ros2", "run", "piano_expert", "demonstrate", "--piece", piece, "--out", str(out)]
+    result = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     if result.returncode:
         sys.exit(f"demo_speedup: the expert's performance failed:\n{result.stdout[-2000:]}")
     return out / "bag", json.loads((out / "report.json").read_text())

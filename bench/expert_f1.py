@@ -1,11 +1,13 @@
 """Key and pedal precision, recall and F1 of the scripted IK expert on the repertoire.
 
-Each piece is played for one full episode by ``piano_policy.expert.Expert`` in the in-process
-environment (``piano_sim.env.make_env``, default options) and scored frame by frame with
-``piano_eval.metrics.precision_recall_f1``, as RoboPianist evaluates a policy.
+Each piece is played for one full episode by ``piano_expert.expert.Expert`` in the in-process
+environment (``piano_sim.env.make_env``, default options) through
+``piano_eval.episodes.play_episode`` and scored frame by frame (``Episode.scores``, with
+``piano_eval.metrics``), as RoboPianist evaluates a policy. "skip" counts the notes the expert
+skips (no finger can play them).
 
 With ``--search`` the expert's forearm commands are searched through a copy of the simulation
-as it plays (``piano_policy.forearm_search``, about 50 simulated steps per step played).
+as it plays (``piano_expert.forearm_search``, about 50 simulated steps per step played).
 
 Usage: python bench/expert_f1.py [--pieces twinkle fur_elise ...] [--search] [--jobs N]
        [--json OUT.json]
@@ -21,13 +23,13 @@ from pathlib import Path
 
 # Runs from a plain checkout too: the packages' source folders stand in for an install.
 _SRC = Path(__file__).resolve().parents[1] / "ros_ws" / "src"
-for _package in ("piano_sim", "piano_score", "piano_eval", "piano_policy"):
+for _package in ("piano_sim", "piano_score", "piano_eval", "piano_expert"):
     if (_SRC / _package).is_dir() and str(_SRC / _package) not in sys.path:
         sys.path.insert(0, str(_SRC / _package))
 
-from piano_eval.metrics import precision_recall_f1  # noqa: E402
-from piano_policy.expert import Expert, play_episode  # noqa: E402
-from piano_policy.forearm_search import ForearmSearch  # noqa: E402
+from piano_eval.episodes import play_episode  # noqa: E402
+from piano_expert.expert import Expert  # noqa: E402
+from piano_expert.forearm_search import ForearmSearch  # noqa: E402
 from piano_score.music import load_score, repertoire  # noqa: E402
 from piano_sim.env import make_env  # noqa: E402
 
@@ -38,14 +40,19 @@ _COLUMNS = (
     ("ped P", "sustain_precision"),
     ("ped R", "sustain_recall"),
     ("ped F1", "sustain_f1"),
+    ("skip", "skipped_notes"),
     ("plan s", "plan_s"),
     ("play s", "play_s"),
 )
 
 
+def _cell(value) -> str:
+    return f"{value:8d}" if isinstance(value, int) else f"{value:8.3f}"
+
+
 def score_piece(piece: str, search: bool = False) -> dict:
     """Plays ``piece`` once with the expert (its forearms searched if ``search``); its key and
-    sustain P/R/F1 and timings."""
+    sustain P/R/F1, the notes it skipped and timings."""
     trajectory = load_score(piece).trajectory()
     env = make_env(trajectory, seed=0)
     start = time.perf_counter()
@@ -54,18 +61,10 @@ def score_piece(piece: str, search: bool = False) -> dict:
     planned = time.perf_counter()
     episode = play_episode(env, player, seed=0)
     played = time.perf_counter()
-    key = precision_recall_f1(episode.goal_keys, episode.key_activation)
-    sustain = precision_recall_f1(
-        episode.goal_sustain[:, None], episode.sustain_activation[:, None]
-    )
     return {
-        "key_precision": key[0],
-        "key_recall": key[1],
-        "key_f1": key[2],
-        "sustain_precision": sustain[0],
-        "sustain_recall": sustain[1],
-        "sustain_f1": sustain[2],
-        "steps": len(episode.goal_keys),
+        **episode.scores(),
+        "skipped_notes": len(expert.skipped_notes),
+        "steps": len(episode),
         "plan_s": planned - start,
         "play_s": played - planned,
     }
@@ -86,7 +85,7 @@ def main(argv=None) -> int:
         scores = pool.imap(functools.partial(score_piece, search=args.search), pieces)
         for piece, result in zip(pieces, scores, strict=True):
             results[piece] = result
-            print(f"{piece:28s}" + "".join(f"{result[k]:8.3f}" for _, k in _COLUMNS), flush=True)
+            print(f"{piece:28s}" + "".join(_cell(result[k]) for _, k in _COLUMNS), flush=True)
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2) + "\n")
     return 0

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from piano_eval.processes import LoggedProcess
+from piano_graph.processes import LoggedProcess
 
 NUM_ACTUATORS = 45
 END_EVENT = 1
@@ -34,7 +34,7 @@ def run_driver(episodes: int, out_path: str) -> None:
     import rclpy
 
     from piano_interfaces.msg import EpisodeEvent, HandCommand, KeyboardState
-    from piano_score import ros_graph
+    from piano_graph import ros_graph
 
     rclpy.init()
     node = rclpy.create_node("bench_driver")

@@ -1,8 +1,10 @@
 """One performance of a piece through the ROS graph, recorded, scored and reported.
 
-Starts the recorder, the evaluator, the score, the player (the IK expert, or a policy network
-with --checkpoint) and the sim in lockstep for one episode; stops them cleanly once the
+Starts the graph of piano_graph's performance.launch.yaml (the recorder, the evaluator, the
+score, the player: the IK expert, or a policy network with --checkpoint or --policy network,
+and the sim in lockstep for one episode), the recorder first; stops it cleanly once the
 evaluator has written its report; then evaluates the bag offline for the plots and the WAV.
+A node that is not built stops it before anything starts: no other player stands in.
 `--replay BAG` plays a recording into a fresh evaluator instead. Run it through ./scripts/play,
 which sets up and activates the workspace first.
 """
@@ -12,22 +14,15 @@ import json
 import os
 import subprocess
 import sys
-import time
 from datetime import datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def executables():
-    """{(package, executable)} as `ros2 pkg executables` lists them."""
-    out = subprocess.run(["ros2", "pkg", "executables"], capture_output=True, text=True).stdout
-    return {tuple(line.split()) for line in out.splitlines() if len(line.split()) == 2}
-
-
 def launch(name, cmd, out):
     """One process of the graph, its output in OUT/NAME.log."""
-    from piano_eval.processes import LoggedProcess
+    from piano_graph.processes import LoggedProcess
 
     return LoggedProcess(cmd, out / f"{name}.log", name=name)
 
@@ -39,81 +34,25 @@ def ros_args(params):
     return args
 
 
-def player(args, available):
-    """(package, executable, parameters) of who plays, and a note when it is not the asked one."""
-    if args.checkpoint:
-        return ("piano_policy", "policy_node", {"checkpoint": args.checkpoint}), None
-    if args.policy == "network":
-        return ("piano_policy", "policy_node", {"seed": args.seed}), None
-    if ("piano_policy", "expert_node") in available:
-        parameters = {"piece": args.piece, "forearm_search": str(args.search).lower()}
-        return ("piano_policy", "expert_node", parameters), None
-    note = "the expert is not built yet: a freshly initialised network plays instead"
-    return ("piano_policy", "policy_node", {"seed": args.seed}), note
+def perform(args, out):
+    """Run the graph of the performance launch file for one episode; returns the bag's and
+    the live report's paths."""
+    from piano_graph.performance import perform
+
+    arguments = {
+        "piece": args.piece,
+        "player": "network" if args.checkpoint or args.policy == "network" else "expert",
+        "checkpoint": args.checkpoint or "",
+        "seed": str(args.seed),
+        "search": str(args.search).lower(),
+    }
+    return perform(arguments, out, args.timeout, announce=lambda line: print(f"[play] {line}"))
 
 
-def wait_for(condition, processes, timeout, what):
-    """Wait until `condition()`; fail naming `what` if a process dies or time runs out."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        dead = [p for p in processes if not p.running()]
-        if dead:
-            raise RuntimeError("; ".join(f"{p.name} exited: {p.last_line()}" for p in dead))
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"no {what} after {timeout:.0f} s")
-        time.sleep(0.1)
-
-
-def perform(args, out, available):
-    """Run the graph for one episode; returns the live report's path."""
-    (package, executable, params), note = player(args, available)
-    if note:
-        print(f"[play] {note}")
-    bag = out / "bag"
-    report = out / "report.json"
-    metadata = {"piece": args.piece, "seed": args.seed, "player": executable}
-    if args.checkpoint:
-        metadata["checkpoint"] = args.checkpoint
-    record_args = ["-o", str(bag)]
-    for key, value in metadata.items():
-        record_args += ["--metadata", f"{key}={value}"]
-    graph = [
-        ("recorder", "piano_eval", "record", record_args),
-        ("evaluator", "piano_eval", "evaluator_node", ros_args({"report_path": report})),
-        ("score", "piano_score", "score_node", ros_args({"piece": args.piece})),
-        ("player", package, executable, ros_args(params)),
-        # the sim starts once the score, the player, the evaluator and the recorder listen
-        (
-            "sim",
-            "piano_sim",
-            "sim_node",
-            ros_args({"seed": args.seed, "max_episodes": 1, "wait_for_subscribers": 4}),
-        ),
-    ]
-    missing = [f"{pkg} {exe}" for _, pkg, exe, _ in graph if (pkg, exe) not in available]
-    if missing:
-        raise RuntimeError("not built, so this graph cannot perform: " + ", ".join(missing))
-    launched = []
-    try:
-        for name, pkg, exe, node_args in graph:
-            print(f"[play] {name}: ros2 run {pkg} {exe}")
-            launched.append(launch(name, ["ros2", "run", pkg, exe, *node_args], out))
-            if name == "recorder":  # record from the first message on
-                wait_for(lambda: "recording" in launched[0].output or bag.exists(),
-                         launched, 30, "recorder")  # fmt: skip
-        wait_for(report.exists, launched, args.timeout, "report from the evaluator")
-    except RuntimeError as error:
-        logs = ", ".join(str(p.log_path) for p in launched)
-        raise RuntimeError(f"{error} (logs: {logs})") from None
-    finally:
-        for process in reversed(launched):
-            process.stop()
-    return bag, report
-
-
-def replay(args, out, available):
+def replay(args, out):
     """Play a recorded bag into a fresh evaluator; returns its report's path."""
     from piano_eval.offline import Topics
+    from piano_graph.performance import wait_for
 
     report = out / "report.json"
     evaluator = launch(
@@ -163,17 +102,20 @@ def main(argv=None):
     out = args.out or ROOT / "runs" / f"{name}-{datetime.now():%Y%m%d-%H%M%S}"
     out.mkdir(parents=True, exist_ok=True)
     print(f"[play] ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, output in {out}")
-    available = executables()
+    from piano_graph.performance import PerformanceError
+
     try:
-        bag, report = (replay if args.replay else perform)(args, out, available)
-    except RuntimeError as error:
-        print(f"[play] no performance: {error}")
+        bag, report = (replay if args.replay else perform)(args, out)
+    except PerformanceError as error:
+        print(f"[play] no performance took place: {error}")
         return 1
+    from piano_eval.evaluation import score_text
+
     summary = json.loads(report.read_text())
     print(
         f"[play] {summary['piece']}: key F1 {summary['key_f1']:.3f} "
         f"(P {summary['key_precision']:.3f}, R {summary['key_recall']:.3f}), "
-        f"sustain F1 {summary['sustain_f1']:.3f}, {summary['steps']} steps, "
+        f"sustain F1 {score_text(summary['sustain_f1'])}, {summary['steps']} steps, "
         f"{summary['wrong_notes']} wrong / {summary['missed_notes']} missed notes"
     )
     print(f"[play] bag:    {bag}\n[play] report: {report}")

@@ -9,19 +9,19 @@ import sys
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "ros_ws" / "src"
-PACKAGES = ["piano_sim", "piano_score", "piano_policy", "piano_eval"]
+PACKAGES = ["piano_graph", "piano_sim", "piano_score", "piano_expert", "piano_policy", "piano_eval"]
 # The thin adapters to topics and parameters, which import rclpy by design.
 ROS_FACING = {
+    "piano_graph.player_topics",
+    "piano_graph.ros_graph",
     "piano_eval.bag_ros",
     "piano_eval.evaluator_node",
     "piano_eval.parameters_ros",
     "piano_eval.play",
     "piano_eval.record",
-    "piano_policy.expert_node",
+    "piano_expert.expert_node",
     "piano_policy.learner_node",
-    "piano_policy.player_topics",
     "piano_policy.policy_node",
-    "piano_score.ros_graph",
     "piano_score.score_node",
     "piano_sim.sim_node",
 }
@@ -41,7 +41,7 @@ def core_modules():
 
 def test_core_modules_import_without_rclpy_or_test_only_packages():
     modules = core_modules()
-    assert {"piano_policy.graph_state", "piano_policy.transitions", "piano_score.goal_message",
+    assert {"piano_policy.graph_state", "piano_policy.transitions", "piano_graph.goal_message",
             "piano_eval.evaluation", "piano_sim.env"} <= set(modules)  # fmt: skip
     code = (
         "import importlib, sys\n"

@@ -17,7 +17,7 @@ def play_the_opening(graph, ros_node, tmp_path, expert_parameters=(), sim_parame
     Returns the trajectory, the command of each step, and the expert node.
     """
     from piano_interfaces.msg import EpisodeEvent, HandCommand
-    from piano_score.ros_graph import EPISODE_QOS, STEP_HISTORY_QOS
+    from piano_graph.ros_graph import EPISODE_QOS, STEP_HISTORY_QOS
 
     score = load_score("twinkle")
     piece = tmp_path / "opening.mid"
@@ -31,7 +31,7 @@ def play_the_opening(graph, ros_node, tmp_path, expert_parameters=(), sim_parame
     def arguments(parameters):
         return ["--ros-args"] + [word for p in parameters for word in ("-p", p)]
 
-    expert_node = graph.ros2("run", "piano_policy", "expert_node",
+    expert_node = graph.ros2("run", "piano_expert", "expert_node",
                              *arguments([f"piece:={piece}", *expert_parameters]))  # fmt: skip
     expert_node.wait_for("expert planned 'opening'", timeout=60)
     graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={piece}")
@@ -55,8 +55,8 @@ def play_the_opening(graph, ros_node, tmp_path, expert_parameters=(), sim_parame
 
 @pytest.mark.parametrize("search", [False, True], ids=["plan", "forearm search"])
 def test_expert_node_gives_the_in_process_experts_commands(graph, ros_node, tmp_path, search):
-    from piano_policy.expert import Expert
-    from piano_policy.forearm_search import ForearmSearch, SearchConfig
+    from piano_expert.expert import Expert
+    from piano_expert.forearm_search import ForearmSearch, SearchConfig
     from piano_sim.env import make_env
 
     trajectory, commands, expert_node = play_the_opening(
@@ -78,7 +78,7 @@ def test_expert_node_gives_the_in_process_experts_commands(graph, ros_node, tmp_
 def test_the_search_gives_way_to_the_plan_where_the_sim_is_not_the_nodes_copy(
     graph, ros_node, tmp_path
 ):
-    from piano_policy.expert import Expert
+    from piano_expert.expert import Expert
     from piano_sim.env import make_env
 
     # the sim's hands are not gravity-compensated; the expert node's copy's are
@@ -96,7 +96,7 @@ def test_the_search_gives_way_to_the_plan_where_the_sim_is_not_the_nodes_copy(
 
 
 def test_expert_node_reports_a_score_of_another_piece(graph, ros_node):
-    expert_node = graph.ros2("run", "piano_policy", "expert_node", "--ros-args", "-p",
+    expert_node = graph.ros2("run", "piano_expert", "expert_node", "--ros-args", "-p",
                              "piece:=twinkle")  # fmt: skip
     expert_node.wait_for("expert planned 'twinkle'", timeout=60)
     graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p",

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from piano_score.config import ScoreConfig, load_trajectory
-from piano_score.goal_message import goal_window_arrays, goal_window_message
+from piano_graph.goal_message import goal_window_arrays, goal_window_message
 
 STEPS = 100
 
 
 def subscribe(node, msg_type, topic, qos=None):
-    from piano_score.ros_graph import STEP_QOS
+    from piano_graph.ros_graph import STEP_QOS
 
     received = []
     node.create_subscription(msg_type, topic, received.append, qos or STEP_QOS)
@@ -19,7 +19,7 @@ def subscribe(node, msg_type, topic, qos=None):
 
 def test_sim_node_lockstep_serves_every_step_once_and_rejects_bad_commands(graph, ros_node):
     from piano_interfaces.msg import GoalWindow, HandCommand, KeyboardState, RewardTerms
-    from piano_score.ros_graph import STEP_QOS
+    from piano_graph.ros_graph import STEP_QOS
     from piano_sim.goal import Goal, goal_window
     from piano_sim.physics import PianoPhysics
     from piano_sim.task import PianoTask
@@ -94,7 +94,7 @@ def test_sim_node_lockstep_serves_every_step_once_and_rejects_bad_commands(graph
 
 def test_score_node_windows_match_the_core_trajectory(graph, ros_node):
     from piano_interfaces.msg import GoalWindow, KeyboardState
-    from piano_score.ros_graph import STEP_QOS
+    from piano_graph.ros_graph import STEP_QOS
 
     config = ScoreConfig(piece="c_major_scale_two_hands", lookahead=3, transpose=2, stretch=1.25)
     score = graph.ros2(
@@ -137,7 +137,7 @@ def test_realtime_mode_steps_at_20_hz_with_the_held_command(graph, ros_node):
     import time
 
     from piano_interfaces.msg import GoalWindow, HandCommand, RewardTerms
-    from piano_score.ros_graph import STEP_HISTORY_QOS
+    from piano_graph.ros_graph import STEP_HISTORY_QOS
 
     rewards = subscribe(ros_node, RewardTerms, "/piano/reward")
     # with the publisher's history: on a busy machine this may match the score after its

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from piano_score.config import ScoreConfig, load_trajectory
-from piano_score.goal_message import goal_window_message
+from piano_graph.goal_message import goal_window_message
 
 STEPS = 40
 

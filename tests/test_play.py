@@ -1,23 +1,15 @@
 """The main job end to end: ./scripts/play performs a short piece, records and reports it."""
 
 import json
+import os
+from pathlib import Path
 
 import yaml
 from PIL import Image
 
-from piano_score.music import export, load_score
 
-
-def short_piece(path, seconds=1.5):
-    score = load_score("twinkle")
-    notes = [n for n in score.notes if n.offset <= seconds]
-    export(type(score)(notes=notes, sustain=[], name="twinkle_opening"), path)
-    return len(load_score(str(path)).trajectory())
-
-
-def test_play_records_scores_and_replays_a_performance(graph, tmp_path):
-    piece = tmp_path / "opening.mid"
-    steps = short_piece(piece)
+def test_play_records_scores_and_replays_a_performance(graph, tmp_path, twinkle_opening):
+    piece, steps = twinkle_opening
     out = tmp_path / "run"
     result = graph.run("./scripts/play", "--piece", piece, "--out", out, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -25,6 +17,7 @@ def test_play_records_scores_and_replays_a_performance(graph, tmp_path):
     for key in ("key_precision", "key_recall", "key_f1", "sustain_f1", "steps"):
         assert key in report, report
     assert report["steps"] == steps and report["piece"] == "opening"
+    assert report["key_f1"] > 0.5, report  # the expert plays most of the notes
     assert f"key F1 {report['key_f1']:.3f}" in result.stdout
     [bag] = [p for p in out.iterdir() if (p / "metadata.yaml").exists()]
     assert list(bag.glob("*.mcap"))
@@ -53,5 +46,21 @@ def test_play_names_a_bad_piece(graph, tmp_path):
     result = graph.run("./scripts/play", "--piece", "no_such_piece", "--out", tmp_path / "run",
                        "--timeout", "60", timeout=300)  # fmt: skip
     assert result.returncode == 1
-    assert "no performance" in result.stdout and "score exited: " in result.stdout
-    assert "no_such_piece" in result.stdout.split("score exited: ")[1]
+    assert "no performance took place" in result.stdout and "score_node exited: " in result.stdout
+    assert "no_such_piece" in result.stdout.split("score_node exited: ")[1]
+
+
+def test_play_without_the_expert_names_it_and_plays_nothing(graph, python, tmp_path):
+    # A workspace in which piano_expert is not built: its prefix is not in the ament index.
+    prefixes = graph.env["AMENT_PREFIX_PATH"].split(os.pathsep)
+    graph.env["AMENT_PREFIX_PATH"] = os.pathsep.join(
+        p for p in prefixes if Path(p).name != "piano_expert"
+    )
+    out = tmp_path / "run"
+    result = graph.run(python, "scripts/play.py", "--piece", "twinkle", "--out", out)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "[play] no performance took place: not built: piano_expert expert_node" in (
+        result.stdout
+    )
+    assert "F1" not in result.stdout and "policy_node" not in result.stdout
+    assert not (out / "report.json").exists() and not (out / "bag").exists()

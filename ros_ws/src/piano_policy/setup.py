@@ -23,7 +23,6 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
-            "expert_node = piano_policy.expert_node:main",
             "learner_node = piano_policy.learner_node:main",
             "plot = piano_policy.plot:main",
             "policy_node = piano_policy.policy_node:main",

@@ -1,11 +1,12 @@
 """``evaluate``: scores a recorded bag as the live evaluator did, with figures and audio.
 
 Writes into OUTDIR (default ``<bag>_evaluation`` beside the bag): ``report.json`` (every
-complete episode as the live evaluator's report.json, the incomplete ones apart, and the
-damage if any), and per episode N ``episode_N_piano_roll.png`` (goal against played, wrong
-and missed notes in their own colours), ``episode_N_f1.png`` (F1 over time),
-``episode_N_played.mid`` and, when fluidsynth and a General MIDI soundfont are installed,
-``episode_N_played.wav``. The bag is only read; OUTDIR may not lie inside it.
+complete episode as the live evaluator's report.json, the incomplete ones apart, the episodes
+that could not be scored with the reason, and the damage if any), and per episode N
+``episode_N_piano_roll.png`` (goal against played, wrong and missed notes in their own
+colours), ``episode_N_f1.png`` (F1 over time), ``episode_N_played.mid`` and, when fluidsynth
+and a General MIDI soundfont are installed, ``episode_N_played.wav``. The bag is only read;
+OUTDIR may not lie inside it. The pedal of a piece without pedal is not scored ("n/a").
 
 Exit status: 0 done, 1 the bag cannot be evaluated, 2 the bag is damaged and only its
 readable part was evaluated.
@@ -20,7 +21,7 @@ from piano_eval.bag import BagError
 from piano_eval.bag.layout import METADATA_FILE
 from piano_eval.evaluation import summary_line, write_report
 from piano_eval.offline import BagEvaluation, EpisodeResult, evaluate_bag
-from piano_score.topics import DEFAULT_NAMESPACE
+from piano_graph.topics import DEFAULT_NAMESPACE
 
 REPORT_FILE = "report.json"
 
@@ -84,8 +85,9 @@ def write_episode_files(
     report_plots.save_piano_roll(
         roll, result.goal_frames, result.played_frames, result.control_timestep, title
     )
+    sustain_f1 = result.step_sustain_f1 if result.report["sustain_applicable"] else None
     report_plots.save_f1_curve(
-        curve, result.step_key_f1, result.step_sustain_f1, result.control_timestep, title
+        curve, result.step_key_f1, sustain_f1, result.control_timestep, title
     )
     audio.write_midi(result.played_frames, result.control_timestep, midi, title)
     written = [roll, curve, midi]
@@ -135,6 +137,8 @@ def main(argv=None) -> int:
         )
     for result in evaluation.episodes:
         print(summary_line(result.report) + ("" if result.complete else " (incomplete)"))
+    for episode, reason in evaluation.skipped:
+        print(f"evaluate: episode {episode} not scored: {reason}", file=sys.stderr)
     try:
         problems = write_evaluation(evaluation, output, not args.no_audio, args.soundfont)
     except OSError as error:

@@ -6,11 +6,18 @@ import sys
 from piano_eval.bag import BagError, info
 
 
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    """The command line of ``ros2 bag info``; its arguments go into ``parser`` if given (the
+    ``ros2`` stand-in's ``bag info``)."""
+    if parser is None:
+        parser = argparse.ArgumentParser(prog="info", description=__doc__.splitlines()[0])
+    parser.add_argument("bag", help="bag directory or .mcap file")
+    return parser
+
+
 def main(argv=None) -> int:
     """Prints the summary of a bag; exits with 1 if it is not a bag, 2 if it is damaged."""
-    parser = argparse.ArgumentParser(prog="info", description=__doc__.splitlines()[0])
-    parser.add_argument("bag", help="bag directory or .mcap file")
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         summary = info(args.bag)
     except BagError as error:

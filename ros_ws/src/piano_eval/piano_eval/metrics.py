@@ -15,6 +15,10 @@ Per frame, with tp, fp and fn the counts of correct, wrong and missed keys:
 
 Means are computed with exact (correctly rounded) summation, so the incremental
 :class:`RunningScores` and the batch :func:`precision_recall_f1` return bit-identical numbers.
+
+A stream the score never asks for (the pedal of a piece without pedal, as 7 of the 9 pieces
+of the repertoire) is not applicable (:func:`is_applicable`): its F1 would be 1 for any player
+that leaves it alone, which says nothing about the playing. Reports give no number for it.
 """
 
 import math
@@ -63,6 +67,15 @@ def precision_recall_f1(truth, pred) -> tuple[float, float, float]:
     )
 
 
+def is_applicable(truth) -> bool:
+    """Whether a stream is scored: the score asks for it in at least one of the (T, K) frames.
+
+    Raises:
+        MetricsInputError: if ``truth`` is not a 2-D boolean (0/1) array.
+    """
+    return bool(_as_frames(truth, "truth").any())
+
+
 def micro_precision_recall_f1(truth, pred) -> tuple[float, float, float]:
     """Micro-averaged precision, recall and F1: counts pooled over all frames first.
 
@@ -104,6 +117,7 @@ class RunningScores:
     def reset(self) -> None:
         """Forgets all frames (call at the start of an episode)."""
         self.frames = 0
+        self.asked_frames = 0  # frames in which the truth asks for something
         self.wrong_notes = 0
         self.missed_notes = 0
         self._sums = (_ExactSum(), _ExactSum(), _ExactSum())
@@ -130,9 +144,15 @@ class RunningScores:
         for total, value in zip(self._sums, (score.precision, score.recall, score.f1)):
             total.add(value)
         self.frames += 1
+        self.asked_frames += bool(truth.any())
         self.wrong_notes += score.wrong
         self.missed_notes += score.missed
         return score
+
+    @property
+    def applicable(self) -> bool:
+        """Whether the truth asked for anything so far (:func:`is_applicable`)."""
+        return self.asked_frames > 0
 
     @property
     def precision(self) -> float:

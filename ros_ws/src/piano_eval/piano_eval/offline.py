@@ -3,22 +3,23 @@
 The goal, keyboard and episode streams of the bag are decoded with the schemas the bag
 carries (``mcap_ros2``, no ROS needed) and fed in recording order to the same
 :class:`~piano_eval.evaluation.RunEvaluation` the live evaluator node uses, so an episode's
-report equals the ``report.json`` the node wrote during the run. A damaged bag is evaluated
-up to its first unreadable record or message, and the damage is reported. The bag is only
-ever read.
+report equals the ``report.json`` the node wrote during the run. An episode that cannot be
+scored (the recording started after its first steps) is listed with the reason. A damaged bag
+is evaluated up to its first unreadable record or message, and the damage is reported. The bag
+is only ever read.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from piano_eval.bag import BagTopicError, DecodedMessages
 from piano_eval.evaluation import NUM_KEYS, EpisodeEvaluation, RunEvaluation
-from piano_score import topics as streams
+from piano_graph import topics as streams
+from piano_graph.goal_message import goal_window_arrays
+from piano_graph.topics import DEFAULT_NAMESPACE, END_EVENT
 from piano_score.config import ScoreConfig
-from piano_score.goal_message import goal_window_arrays
-from piano_score.topics import DEFAULT_NAMESPACE, END_EVENT
 
 
 class OfflineEvaluationError(BagTopicError):
@@ -84,31 +85,27 @@ class BagEvaluation:
 
     Attributes:
         bag: the bag evaluated.
-        episodes: the episodes with at least one scored step, in order of their first message.
+        episodes: the episodes with at least one scored step: the complete ones in the order
+            they ended, then the incomplete ones.
         damage: what ended the readable part of a damaged bag, None if it was read entirely.
+        skipped: (episode, reason) of each episode of the bag that could not be scored.
     """
 
     bag: Path
     episodes: list[EpisodeResult]
     damage: str | None
+    skipped: list[tuple[int, str]]
 
     def report(self) -> dict:
-        """The JSON report: complete episodes as the live report.json, then the incomplete."""
+        """The JSON report: complete episodes as the live report.json, then the incomplete, then
+        the skipped with their reasons."""
         return {
             "bag": str(self.bag),
             "damage": self.damage,
             "episodes": [e.report for e in self.episodes if e.complete],
             "incomplete_episodes": [e.report for e in self.episodes if not e.complete],
+            "skipped_episodes": [{"episode": e, "reason": r} for e, r in self.skipped],
         }
-
-
-@dataclass
-class _EpisodeTrace:
-    """What the offline evaluation keeps of an episode besides its EpisodeEvaluation."""
-
-    key_f1: list = field(default_factory=list)
-    sustain_f1: list = field(default_factory=list)
-    stamps: dict = field(default_factory=dict)  # step -> simulated time of its state, ns
 
 
 def evaluate_bag(bag, namespace: str = DEFAULT_NAMESPACE) -> BagEvaluation:
@@ -127,51 +124,42 @@ def evaluate_bag(bag, namespace: str = DEFAULT_NAMESPACE) -> BagEvaluation:
             wrong type, or no step can be scored.
     """
     topics = Topics.under(namespace)
-    traces: dict[int, _EpisodeTrace] = {}
-    finished: dict[int, tuple[EpisodeEvaluation, dict]] = {}
-
-    def on_step(evaluation, step, key_score, sustain_score):
-        trace = traces[evaluation.episode]
-        trace.key_f1.append(key_score.f1)
-        trace.sustain_f1.append(sustain_score.f1)
-
-    def on_complete(evaluation, report):
-        finished[evaluation.episode] = (evaluation, report)
-
-    run = RunEvaluation(on_step=on_step, on_complete=on_complete)
+    finished: list[tuple[EpisodeEvaluation, dict]] = []
+    skipped: list[tuple[int, str]] = []
+    run = RunEvaluation(
+        on_complete=lambda evaluation, report: finished.append((evaluation, report)),
+        on_skip=lambda episode, reason: skipped.append((episode, reason)),
+    )
+    stamps: dict[int, dict[int, int]] = {}  # episode -> step -> simulated time of its state, ns
     stream = DecodedMessages(bag, topics.types())
     counts = dict.fromkeys(topics.types(), 0)
     for topic, msg in stream:
         counts[topic] += 1
-        trace = traces.setdefault(msg.episode, _EpisodeTrace())
         if topic == topics.goal:
             keys, sustain = goal_frame(msg)
             run.add_goal(msg.episode, msg.step, keys, sustain, msg.piece)
         elif topic == topics.keyboard:
             stamp = msg.header.stamp
-            trace.stamps.setdefault(msg.step, stamp.sec * 1_000_000_000 + stamp.nanosec)
+            episode_stamps = stamps.setdefault(msg.episode, {})
+            episode_stamps.setdefault(msg.step, stamp.sec * 1_000_000_000 + stamp.nanosec)
             run.add_keyboard(msg.episode, msg.step, msg.key_activation, msg.sustain_activation)
         elif msg.event == END_EVENT:
             run.end(msg.episode, msg.step, msg.terminated, msg.seed)
     for topic in (topics.goal, topics.keyboard):
         if counts[topic] == 0:
             raise OfflineEvaluationError(_missing(bag, topic, stream))
-    results = []
-    for episode, trace in traces.items():
-        if episode in finished:
-            evaluation, report = finished[episode]
-        elif episode in run.open and run.open[episode].steps:
-            evaluation = run.open[episode]
-            report = evaluation.report()
+    results = [_result(evaluation, report, True, stamps) for evaluation, report in finished]
+    for episode, evaluation in run.open.items():
+        if evaluation.steps:
+            results.append(_result(evaluation, evaluation.report(), False, stamps))
         else:
-            continue  # nothing of it could be scored
-        results.append(_result(evaluation, report, episode in finished, trace))
+            skipped.append((episode, "no step of it could be scored"))
     if not results:
         raise OfflineEvaluationError(
             f"{bag}: no step could be scored (no goal of step k with the state of step k + 1)"
             + (f"; the bag is damaged: {stream.damage}" if stream.damage else "")
         )
-    return BagEvaluation(Path(bag), results, stream.damage)
+    return BagEvaluation(Path(bag), results, stream.damage, skipped)
 
 
 def goal_frame(msg) -> tuple[np.ndarray, bool]:
@@ -195,7 +183,7 @@ def _missing(bag, topic: str, stream: DecodedMessages) -> str:
 
 
 def _result(
-    evaluation: EpisodeEvaluation, report: dict, complete: bool, trace: _EpisodeTrace
+    evaluation: EpisodeEvaluation, report: dict, complete: bool, stamps: dict[int, dict[int, int]]
 ) -> EpisodeResult:
     steps = evaluation.steps
     return EpisodeResult(
@@ -204,9 +192,9 @@ def _result(
         complete=complete,
         goal_frames=np.array(evaluation.goal_frames, dtype=bool).reshape(steps, NUM_KEYS + 1),
         played_frames=np.array(evaluation.played_frames, dtype=bool).reshape(steps, NUM_KEYS + 1),
-        step_key_f1=np.array(trace.key_f1),
-        step_sustain_f1=np.array(trace.sustain_f1),
-        control_timestep=_control_timestep(trace.stamps, steps),
+        step_key_f1=np.array(evaluation.step_key_f1),
+        step_sustain_f1=np.array(evaluation.step_sustain_f1),
+        control_timestep=_control_timestep(stamps.get(evaluation.episode, {}), steps),
     )
 
 

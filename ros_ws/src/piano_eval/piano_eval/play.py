@@ -27,9 +27,11 @@ ACK_TIMEOUT_S = 2.0
 _SLEEP_SLICE_S = 0.05  # longest sleep between checks for shutdown
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The command line, with the flag names of ``ros2 bag play``."""
-    parser = argparse.ArgumentParser(prog="play", description=__doc__.splitlines()[0])
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    """The command line, with the flag names of ``ros2 bag play``; its arguments go into
+    ``parser`` if given (the ``ros2`` stand-in's ``bag play``)."""
+    if parser is None:
+        parser = argparse.ArgumentParser(prog="play", description=__doc__.splitlines()[0])
     parser.add_argument("bag", help="bag directory or .mcap file")
     parser.add_argument(
         "-r", "--rate", type=_positive_float, default=1.0, help="speed factor (default 1)"
@@ -71,6 +73,7 @@ class Player:
             except BagError as error:
                 node.get_logger().warning(f"not playing {topic.name}: {error}")
         self.topics = list(self.publishers)
+        self.damage = []  # what ended the readable part of the bag in the last play
         self.clock = None
         if publish_clock and CLOCK_TOPIC not in self.publishers:
             self.clock = node.create_publisher(Clock, CLOCK_TOPIC, matching_qos(True, False, 10))
@@ -85,7 +88,11 @@ class Player:
         return True
 
     def play_once(self, rate: float) -> int:
-        """Publishes every message at its recorded time divided by ``rate``; returns the count."""
+        """Publishes every message at its recorded time divided by ``rate``; returns the count.
+
+        A damaged bag is played up to its first unreadable record; ``damage`` then says what
+        ended it (empty when the bag was read entirely).
+        """
         count, first_log, start, last_clock = 0, None, time.monotonic(), None
         with warnings.catch_warnings(record=True) as damage:
             warnings.simplefilter("always", BagDamagedWarning)
@@ -99,8 +106,7 @@ class Player:
                     last_clock = message.log_time
                 self.publishers[message.topic].publish(message.data)
                 count += 1
-        for warning in damage:
-            self.node.get_logger().warning(str(warning.message))
+        self.damage = [str(warning.message) for warning in damage]
         return count
 
     def wait_for_acks(self) -> None:
@@ -123,7 +129,8 @@ class Player:
 def main(argv=None) -> int:
     """Plays a bag once, or until SIGINT / SIGTERM with ``--loop``."""
     argv = ["play", *(sys.argv[1:] if argv is None else argv)]
-    args = build_parser().parse_args(remove_ros_args(argv)[1:])
+    # Options may come before or after the bag, as ros2cli's argparse takes them.
+    args = build_parser().parse_intermixed_args(remove_ros_args(argv)[1:])
     rclpy.init(args=argv)
     node = rclpy.create_node("player", start_parameter_services=False)
     try:
@@ -138,6 +145,13 @@ def main(argv=None) -> int:
             if not args.loop:
                 break
         player.wait_for_acks()
+        if player.damage:  # exit status 2, as info and evaluate
+            damage = "; ".join(player.damage)
+            print(
+                f"play: the bag is damaged, only its readable part was played: {damage}",
+                file=sys.stderr,
+            )
+            return 2
     except BagError as error:
         print(f"play: {error}", file=sys.stderr)
         return 1

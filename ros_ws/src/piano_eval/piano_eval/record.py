@@ -26,7 +26,7 @@ from rclpy.utilities import remove_ros_args
 from piano_eval.bag import COMPRESSIONS, BagError, BagWriter
 from piano_eval.bag_ros import matching_qos, message_class, offered_profile
 from piano_eval.parameters_ros import ParameterReader
-from piano_score.topics import DEFAULT_NAMESPACE
+from piano_graph.topics import DEFAULT_NAMESPACE
 
 RUN_METADATA = "run_config"
 GRAPH_METADATA = "graph"
@@ -36,9 +36,11 @@ SUBSCRIPTION_DEPTH = 1000  # messages a subscription holds between two takes
 TAKE_INTERVAL_S = 0.01
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The command line, with the flag names of ``ros2 bag record``."""
-    parser = argparse.ArgumentParser(prog="record", description=__doc__.splitlines()[0])
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    """The command line, with the flag names of ``ros2 bag record``; its arguments go into
+    ``parser`` if given (the ``ros2`` stand-in's ``bag record``)."""
+    if parser is None:
+        parser = argparse.ArgumentParser(prog="record", description=__doc__.splitlines()[0])
     parser.add_argument("topics", nargs="*", help="topics to record (default: see --namespace)")
     parser.add_argument("-a", "--all", action="store_true", help="record every topic")
     parser.add_argument(
@@ -69,6 +71,21 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"run configuration stored in the MCAP metadata record {RUN_METADATA!r}",
     )
     return parser
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    """The options and topics of ``argv`` (no program name, no ROS arguments), options before,
+    between or after the topics.
+
+    Exits with code 2 on an unknown option, and on an option after ``--``: intermixed parsing
+    would take it as an option all the same, while ``--`` asks for it to be a topic.
+    """
+    parser = build_parser()
+    after_separator = argv[argv.index("--") + 1 :] if "--" in argv else []
+    option = next((arg for arg in after_separator if arg.startswith("-")), None)
+    if option is not None:
+        parser.error(f"options may not follow '--' (got {option!r}); leave the '--' out")
+    return parser.parse_intermixed_args(argv)
 
 
 class Recorder(Node):
@@ -241,7 +258,7 @@ def parse_metadata(pairs: list[str]) -> dict[str, str]:
 def main(argv=None) -> int:
     """Records until SIGINT or SIGTERM."""
     argv = ["record", *(sys.argv[1:] if argv is None else argv)]
-    args = build_parser().parse_args(remove_ros_args(argv)[1:])
+    args = parse_args(remove_ros_args(argv)[1:])
     try:
         run_config = parse_metadata(args.metadata)
         output = args.output or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")

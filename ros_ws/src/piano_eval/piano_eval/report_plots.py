@@ -21,6 +21,7 @@ CELL_COLOURS = {
 }
 CELL_LABELS = {CORRECT: "correct", WRONG: "wrong (played, not in the goal)", MISSED: "missed"}
 _MARGIN_KEYS = 2
+SUSTAIN_NOT_APPLICABLE = "sustain F1 n/a (no pedal in the goal)"
 
 
 def roll_cells(goal, played) -> np.ndarray:
@@ -84,12 +85,12 @@ def save_f1_curve(path, step_key_f1, step_sustain_f1, control_timestep: float, t
     Args:
         path: the PNG to write.
         step_key_f1: (T,) the key F1 of each step.
-        step_sustain_f1: (T,) the sustain F1 of each step.
+        step_sustain_f1: (T,) the sustain F1 of each step, or None where the pedal is not
+            applicable (the legend says "sustain F1 n/a").
         control_timestep: seconds per step.
         title: the figure's title.
     """
     step_key_f1 = np.asarray(step_key_f1, dtype=float)
-    step_sustain_f1 = np.asarray(step_sustain_f1, dtype=float)
     seconds = np.arange(len(step_key_f1)) * control_timestep
     frames = np.arange(1, len(step_key_f1) + 1)
     figure = Figure(figsize=(12, 4), layout="constrained")
@@ -98,12 +99,15 @@ def save_f1_curve(path, step_key_f1, step_sustain_f1, control_timestep: float, t
         seconds, step_key_f1, where="post", color="0.7", linewidth=0.8, label="key F1 of the step"
     )
     axes.plot(seconds, np.cumsum(step_key_f1) / frames, color="C0", label="key F1 (running mean)")
-    axes.plot(
-        seconds,
-        np.cumsum(step_sustain_f1) / frames,
-        color="C1",
-        label="sustain F1 (running mean)",
-    )
+    if step_sustain_f1 is None:
+        axes.plot([], [], " ", label=SUSTAIN_NOT_APPLICABLE)  # a legend line, no curve
+    else:
+        axes.plot(
+            seconds,
+            np.cumsum(np.asarray(step_sustain_f1, dtype=float)) / frames,
+            color="C1",
+            label="sustain F1 (running mean)",
+        )
     axes.set_ylim(-0.02, 1.02)
     axes.set_xlabel("seconds")
     axes.set_ylabel("F1")

@@ -14,7 +14,7 @@ import time
 import rclpy
 
 from piano_interfaces.msg import HandCommand, KeyboardState
-from piano_score import ros_graph
+from piano_graph import ros_graph
 
 NUM_ACTUATORS = 45
 # Actuator indices (piano_sim's order): wrist flexion, first and middle finger knuckles, pedal.

@@ -1,6 +1,7 @@
 """The writer's bags, read back by our reader and by two independent ones (rosbags, mcap)."""
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -25,12 +26,13 @@ from piano_eval.bag import (
     info,
     message_schema,
     read_messages,
-    trim_cdr,
 )
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cdr_bytes import cdr_bytes  # noqa: E402
 
 T0 = 1_700_000_000_000_000_000
 RULE = "\n" + "=" * 80 + "\n"
-JOINT_STATE = message_schema("sensor_msgs/msg/JointState")
 
 
 def share_text(package: str, name: str) -> str:
@@ -40,7 +42,7 @@ def share_text(package: str, name: str) -> str:
 
 def joint_state(i: int) -> JointState:
     names = ["rh_WRJ2", "rh_WRJ1", "lh_WRJ2"][: i % 4]
-    # Empty velocity and effort: serialize_message leaves junk after such messages.
+    # Empty velocity and effort: serialize_message would leave junk after such messages.
     return JointState(name=names, position=[0.1 * i + k for k in range(len(names))])
 
 
@@ -62,11 +64,7 @@ def write_sample_bag(path: Path, count: int = 30, **options) -> list[tuple[str, 
             t = T0 + i * 10_000_000
             payloads = [
                 ("/clock", t, serialize_message(Clock(clock=Time(sec=i, nanosec=7)))),
-                (
-                    "/piano/joint_states",
-                    t + 1,
-                    trim_cdr(serialize_message(joint_state(i)), JOINT_STATE),
-                ),
+                ("/piano/joint_states", t + 1, cdr_bytes(joint_state(i))),
                 ("/piano/text", t + 2, serialize_message(String(data=f"note {i}"))),
             ]
             for topic, log_time, data in payloads:
@@ -229,7 +227,7 @@ def test_custom_messages_round_trip(tmp_path):
         for topic, message in (("/piano/goal", goal), ("/piano/keyboard", state)):
             name = f"piano_interfaces/msg/{type(message).__name__}"
             writer.add_topic(topic, name)
-            writer.write(topic, trim_cdr(serialize_message(message), message_schema(name)), T0)
+            writer.write(topic, cdr_bytes(message), T0)
     with AnyReader([bag]) as reader:
         decoded = {c.topic: reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()}
     assert decoded["/piano/goal"].piece == "twinkle"

@@ -1,15 +1,20 @@
-"""trim_cdr cuts serialize_message output to the exact length that rosbags serializes."""
+"""cdr_bytes: the tests' messages serialized by rosbags are the exact CDR that ROS reads."""
+
+import sys
+from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterValue
-from rclpy.serialization import serialize_message
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu, JointState, PointCloud2, PointField
 from std_msgs.msg import Empty, Float32MultiArray, MultiArrayDimension, MultiArrayLayout, String
 
-from piano_eval.bag import CdrError, message_schema, trim_cdr
+from piano_eval.bag import type_hash
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cdr_bytes import TYPESTORE, cdr_bytes  # noqa: E402
 
 
 def stamped(message, frame: str):
@@ -60,51 +65,35 @@ MESSAGES = [
 ]
 
 
-def type_name(message) -> str:
-    module = type(message).__module__.split(".")[0]
-    return f"{module}/msg/{type(message).__name__}"
+def custom_messages():
+    from piano_interfaces.msg import EpisodeEvent, GoalWindow, HandCommand, KeyboardState
 
-
-@pytest.mark.parametrize("message", MESSAGES, ids=lambda m: type(m).__name__)
-def test_trimmed_bytes_are_what_rosbags_serializes(message):
-    name = type_name(message)
-    raw = serialize_message(message)
-    exact = trim_cdr(raw, message_schema(name))
-    typestore = get_typestore(Stores.ROS2_JAZZY)
-    # The middleware leaves alignment padding uninitialized; rosbags writes zeros there, so
-    # the lengths are compared, and rosbags' strict size check must accept the trimmed bytes.
-    decoded = typestore.deserialize_cdr(exact, name)
-    assert len(typestore.serialize_cdr(decoded, name)) == len(exact)
-    assert raw.startswith(exact)
-
-
-def test_serialize_message_junk_is_removed():
-    raw = serialize_message(JointState())
-    exact = trim_cdr(raw, message_schema("sensor_msgs/msg/JointState"))
-    assert len(raw) > len(exact) == 36  # 4 header, 13 Header, 4 count per sequence (aligned)
-
-
-def test_custom_messages_are_trimmed_exactly():
-    from piano_interfaces.msg import GoalWindow, HandCommand, KeyboardState
-
-    typestore = get_typestore(Stores.ROS2_JAZZY)
-    for message in (
+    state = KeyboardState(step=3, sustain_state=0.5, sustain_activation=True)
+    state.key_activation[39] = True
+    state.key_state[39] = 0.75
+    return [
         GoalWindow(keys=[True] * 880, sustain=[False] * 11, piece="Twinkle Twinkle"),
+        GoalWindow(fingering=[True] + [False] * 9, key_fingers=[-1] * 87 + [9]),
         HandCommand(position=[0.25] * 45),
-        KeyboardState(step=3, sustain_activation=True),
-    ):
-        name = type_name(message)
-        schema = message_schema(name)
-        typestore.register(get_types_from_msg(schema.text, name))
-        exact = trim_cdr(serialize_message(message), schema)
-        decoded = typestore.deserialize_cdr(exact, name)
-        assert len(typestore.serialize_cdr(decoded, name)) == len(exact)
+        state,
+        EpisodeEvent(event=EpisodeEvent.END, step=7, seed=-3, reason="wrong press"),
+    ]
 
 
-def test_bytes_shorter_than_the_message_are_rejected():
-    schema = message_schema("sensor_msgs/msg/JointState")
-    exact = trim_cdr(serialize_message(JointState(name=["abc"])), schema)
-    with pytest.raises(CdrError, match="truncated|only"):
-        trim_cdr(exact[:-3], schema)
-    with pytest.raises(CdrError, match="not a plain CDR payload"):
-        trim_cdr(b"\x00\x07\x00\x00" + exact[4:], schema)
+@pytest.mark.parametrize("message", MESSAGES + custom_messages(), ids=lambda m: type(m).__name__)
+def test_rclpy_reads_the_message_back_from_exactly_its_bytes(message):
+    exact = cdr_bytes(message)
+    assert deserialize_message(exact, type(message)) == message
+    with pytest.raises(Exception, match="failed to deserialize"):  # the bytes end with it
+        deserialize_message(exact[:-1], type(message))
+
+
+def test_serialize_message_leaves_junk_that_the_exact_bytes_lack():
+    # 4 header, 13 Header, then a 4-byte count per sequence (aligned)
+    assert len(serialize_message(JointState())) > len(cdr_bytes(JointState())) == 36
+
+
+def test_piano_interfaces_come_from_the_sources_the_package_was_built_from():
+    for name in ("EpisodeEvent", "GoalWindow", "HandCommand", "KeyboardState", "Metrics"):
+        full = f"piano_interfaces/msg/{name}"
+        assert TYPESTORE.hash_rihs01(full) == type_hash(full)

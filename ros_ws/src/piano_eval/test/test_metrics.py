@@ -6,6 +6,7 @@ import pytest
 from piano_eval.metrics import (
     MetricsInputError,
     RunningScores,
+    is_applicable,
     micro_precision_recall_f1,
     precision_recall_f1,
 )
@@ -108,3 +109,20 @@ def test_running_scores_report_each_frame_and_reset():
         running.f1
     with pytest.raises(MetricsInputError, match=r"shape \(4,\)"):
         running.update([1, 0], [1, 0])
+
+
+def test_a_stream_the_score_never_asks_for_is_not_applicable():
+    never = np.zeros((5, 1), bool)
+    once = never.copy()
+    once[3] = True
+    assert not is_applicable(never) and is_applicable(once)
+    # its F1 would be 1 whatever the player leaves alone: no measure of the playing
+    assert precision_recall_f1(never, never) == (1.0, 1.0, 1.0)
+    running = RunningScores(1)
+    for truth in once:
+        running.update(truth, [False])
+        assert running.applicable == bool(once[: running.frames].any())
+    running.reset()
+    assert not running.applicable
+    with pytest.raises(MetricsInputError, match="booleans"):
+        is_applicable([[0.5]])

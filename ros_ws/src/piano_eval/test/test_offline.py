@@ -3,27 +3,30 @@
 import hashlib
 import json
 import shutil
+import sys
 import wave
+from pathlib import Path
 
 import matplotlib.image
 import numpy as np
 import pytest
 from matplotlib.colors import to_rgb
 from mcap.reader import make_reader
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 
 from piano_eval import audio, evaluate_cli, report_plots
 from piano_eval.bag import (
     BagDamagedWarning,
     BagTopicError,
     BagWriter,
-    message_schema,
     read_messages,
-    trim_cdr,
 )
-from piano_eval.metrics import precision_recall_f1
+from piano_eval.metrics import is_applicable, precision_recall_f1
 from piano_eval.offline import OfflineEvaluationError, evaluate_bag
 from piano_score.music import load_score
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cdr_bytes import cdr_bytes  # noqa: E402
 
 KEYS = 88
 LOOKAHEAD = 2
@@ -53,9 +56,10 @@ class Performance:
         """The report, from the batch metric of goal k against state k + 1."""
         goal, played = self.goal_keys[: self.steps], self.state_keys[1 : self.steps + 1]
         keys = precision_recall_f1(goal, played)
-        sustain = precision_recall_f1(
-            self.goal_sustain[: self.steps, None], self.state_sustain[1 : self.steps + 1, None]
-        )
+        goal_sustain = self.goal_sustain[: self.steps, None]
+        sustain = precision_recall_f1(goal_sustain, self.state_sustain[1 : self.steps + 1, None])
+        if not is_applicable(goal_sustain):
+            sustain = (None, None, None)
         return {
             "piece": self.piece,
             "episode": self.episode,
@@ -63,6 +67,7 @@ class Performance:
             "key_precision": keys[0],
             "key_recall": keys[1],
             "key_f1": keys[2],
+            "sustain_applicable": is_applicable(goal_sustain),
             "sustain_precision": sustain[0],
             "sustain_recall": sustain[1],
             "sustain_f1": sustain[2],
@@ -100,8 +105,7 @@ def write_bag(path, messages, types, flush_interval=1.0):
         for topic, type_name in types.items():
             writer.add_topic(topic, type_name)
         for i, (topic, msg) in enumerate(messages):
-            data = trim_cdr(serialize_message(msg), message_schema(types[topic]))
-            writer.write(topic, data, T0 + i * 1_000_000)
+            writer.write(topic, cdr_bytes(msg), T0 + i * 1_000_000)
     return path
 
 
@@ -159,6 +163,41 @@ def test_cli_writes_the_report_figures_and_midi_and_leaves_the_bag_alone(two_epi
     assert (default / "report.json").is_file()
     assert evaluate_cli.main([str(bag), "-o", str(bag / "inside")]) == 1
     assert not (bag / "inside").exists() and digest(bag) == before
+
+
+def test_a_piece_without_pedal_reports_its_pedal_as_not_applicable(interfaces, tmp_path, capsys):
+    rng = np.random.default_rng(5)
+    performance = Performance(rng, 0, 20, "no_pedal")
+    performance.goal_sustain[:] = False
+    performance.state_sustain[:] = False
+    bag = write_bag(tmp_path / "bag", performance.messages(interfaces, rng), TYPES)
+    (result,) = evaluate_bag(bag).episodes
+    assert result.report == {**performance.expected(), "terminated": False, "seed": 7}
+    assert result.report["sustain_applicable"] is False and result.report["sustain_f1"] is None
+    out = tmp_path / "out"
+    assert evaluate_cli.main([str(bag), "-o", str(out), "--no-audio"]) == 0
+    assert "sustain F1 n/a" in capsys.readouterr().out
+    (episode,) = json.loads((out / "report.json").read_text())["episodes"]
+    assert episode["sustain_f1"] is None and episode["sustain_precision"] is None
+    assert (out / "episode_0_f1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_an_episode_recorded_from_its_middle_is_listed_with_the_reason(
+    interfaces, tmp_path, capsys
+):
+    rng = np.random.default_rng(6)
+    first, second = Performance(rng, 0, 20, "etude"), Performance(rng, 1, 10, "etude")
+    late = first.messages(interfaces, rng)[15:]  # the recorder came at about step 6
+    bag = write_bag(tmp_path / "bag", late + second.messages(interfaces, rng), TYPES)
+    evaluation = evaluate_bag(bag)
+    assert [r.episode for r in evaluation.episodes] == [1]
+    [(episode, reason)] = evaluation.skipped
+    assert episode == 0 and reason.startswith("its start was missed: its first")
+    out = tmp_path / "out"
+    assert evaluate_cli.main([str(bag), "-o", str(out), "--no-audio"]) == 0
+    assert f"evaluate: episode 0 not scored: {reason}" in capsys.readouterr().err
+    report = json.loads((out / "report.json").read_text())
+    assert report["skipped_episodes"] == [{"episode": 0, "reason": reason}]
 
 
 def test_a_truncated_bag_reports_the_damage_and_evaluates_its_prefix(

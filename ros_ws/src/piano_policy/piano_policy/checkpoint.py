@@ -8,6 +8,7 @@ action size, so a loader refuses a checkpoint of another architecture or observa
 """
 
 import os
+import pickle
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -20,6 +21,7 @@ from piano_policy.layout import LayoutError, ObservationLayout
 from piano_policy.networks import NetworkConfig
 
 FORMAT = "piano_policy.checkpoint/1"
+ZIP_MAGIC = b"PK\x03\x04"  # torch.save writes a zip archive
 
 
 class CheckpointError(RuntimeError):
@@ -54,18 +56,35 @@ def load(path: str | os.PathLike) -> dict[str, Any]:
     """Reads a checkpoint with ``weights_only=True`` onto the CPU.
 
     Raises:
-        CheckpointError: missing, unreadable or not a checkpoint of this package.
+        CheckpointError: missing, unreadable or not a checkpoint of this package, with a
+            one-line reason of its own (torch's messages run over many lines).
     """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
     try:
+        with path.open("rb") as file:
+            magic = file.read(len(ZIP_MAGIC))
+    except OSError as error:
+        raise CheckpointError(f"cannot read checkpoint {path}: {error.strerror}") from None
+    try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many types for damaged files
-        raise CheckpointError(f"{path} is corrupt or not a checkpoint: {error}") from None
+        raise CheckpointError(_unloadable(path, magic, error)) from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a {FORMAT} checkpoint")
     return payload
+
+
+def _unloadable(path: Path, magic: bytes, error: Exception) -> str:
+    """Why torch could not load the file at `path`, which starts with `magic`."""
+    if not magic:
+        return f"checkpoint {path} is empty"
+    if magic != ZIP_MAGIC:
+        return f"checkpoint {path} is not a torch checkpoint file"
+    if isinstance(error, pickle.UnpicklingError):
+        return f"checkpoint {path} holds objects other than tensors and plain data (refused)"
+    return f"checkpoint {path} is a corrupt torch file (truncated or damaged)"
 
 
 def policy_spec(

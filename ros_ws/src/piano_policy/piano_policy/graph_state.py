@@ -3,7 +3,9 @@
 The sim publishes KeyboardState (episode, step) and JointState with the same header stamp; the
 score publishes GoalWindow (episode, step); the previous step's RewardTerms complete the
 observation when it includes the previous action and reward. A step is ready when all its parts
-are there; parts arrive in any order. No rclpy here: messages are read by attribute.
+are there; parts arrive in any order. A sim started again (a new process) begins again at
+episode 0, step 0, stamp 0: what the old one left unanswered is forgotten, never joined with the
+new one's states. No rclpy here: messages are read by attribute.
 """
 
 from dataclasses import dataclass
@@ -13,10 +15,53 @@ import numpy as np
 from piano_sim.goal import goal_window
 from piano_sim.observation import build_observation
 
+KEPT_PARTS = 64
+
 
 def stamp_ns(stamp) -> int:
     """A builtin_interfaces/Time as integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class RecentArrivals:
+    """A mapping that keeps only its ``capacity`` latest arrivals.
+
+    It forgets the oldest arrival, not the smallest key: the stamps and steps of a sim started
+    again are below those of the sim before it, and they are the newest.
+    """
+
+    def __init__(self, capacity: int):
+        self.capacity = capacity
+        self._items = {}
+
+    def put(self, key, value):
+        """Stores ``value`` as the latest arrival (again, if ``key`` was there); returns it."""
+        self._items.pop(key, None)
+        self._items[key] = value
+        while len(self._items) > self.capacity:
+            del self._items[next(iter(self._items))]
+        return value
+
+    def get(self, key, default=None):
+        return self._items.get(key, default)
+
+    def pop(self, key, default=None):
+        return self._items.pop(key, default)
+
+    def values(self):
+        return self._items.values()
+
+    def items(self):
+        return self._items.items()
+
+    def clear(self):
+        self._items.clear()
+
+    def __contains__(self, key):
+        return key in self._items
+
+    def __len__(self):
+        return len(self._items)
 
 
 @dataclass
@@ -42,16 +87,23 @@ class ObservationJoiner:
         self.with_action_reward = with_action_reward
         self.action_dim = action_dim
         self._joint_index = None
-        self._steps = {}
-        self._joints_by_stamp = {}
-        self._rewards = {}
+        # parts of steps that never complete (the sim stopped, a state published again after
+        # its answer) are forgotten after these many newer ones
+        self._steps = RecentArrivals(KEPT_PARTS)
+        self._joints_by_stamp = RecentArrivals(KEPT_PARTS)
+        self._rewards = RecentArrivals(KEPT_PARTS)
+        self._latest_state = None  # (episode, step) of the latest KeyboardState
         self.last_command = {}  # episode -> the command of its last answered step
 
     def add_keyboard(self, msg):
-        self._steps.setdefault((msg.episode, msg.step), StepState()).keyboard = msg
-        joints = self._joints_by_stamp.pop(stamp_ns(msg.header.stamp), None)
+        key, stamp = (msg.episode, msg.step), stamp_ns(msg.header.stamp)
+        if self._latest_state is not None and key < self._latest_state:
+            self._forget_the_old_sim(stamp)
+        self._latest_state = key
+        self._step(key).keyboard = msg
+        joints = self._joints_by_stamp.pop(stamp)
         if joints is not None:
-            self._steps[(msg.episode, msg.step)].joints = joints
+            self._step(key).joints = joints
 
     def add_joint_state(self, msg):
         if self._joint_index is None or len(msg.name) != len(self._joint_index):
@@ -66,19 +118,18 @@ class ObservationJoiner:
             if state.keyboard is not None and stamp_ns(state.keyboard.header.stamp) == stamp:
                 state.joints = joints
                 return
-        self._joints_by_stamp[stamp] = joints
+        self._joints_by_stamp.put(stamp, joints)
 
     def add_goal(self, msg, arrays):
-        self._steps.setdefault((msg.episode, msg.step), StepState()).goal = arrays
+        self._step((msg.episode, msg.step)).goal = arrays
 
     def add_reward(self, msg):
-        self._rewards[(msg.episode, msg.step)] = msg.total
+        self._rewards.put((msg.episode, msg.step), msg.total)
 
     def ready(self):
         """(episode, step, observation dict) of every step whose parts are all there."""
         out = []
-        for key in sorted(self._steps):
-            state = self._steps[key]
+        for key, state in sorted(self._steps.items()):
             if state.keyboard is None or state.joints is None or state.goal is None:
                 continue
             episode, step = key
@@ -101,16 +152,21 @@ class ObservationJoiner:
                 previous_action,
                 previous_reward,
             )
-            del self._steps[key]
+            self._steps.pop(key)
             out.append((episode, step, observation))
-        self._forget_old()
         return out
 
-    def _forget_old(self):
-        # bounded memory: parts of steps that will never complete (a restarted sim) age out
-        if len(self._steps) > 64:
-            for key in sorted(self._steps)[:-64]:
-                del self._steps[key]
-        if len(self._joints_by_stamp) > 64:
-            for stamp in sorted(self._joints_by_stamp)[:-64]:
-                del self._joints_by_stamp[stamp]
+    def _step(self, key) -> StepState:
+        state = self._steps.get(key)
+        return state if state is not None else self._steps.put(key, StepState())
+
+    def _forget_the_old_sim(self, stamp):
+        # A state before the latest one comes from a new sim: the old one's parts must not
+        # complete its steps. The joints of this state may have come just before it.
+        joints = self._joints_by_stamp.pop(stamp)
+        self._steps.clear()
+        self._joints_by_stamp.clear()
+        self._rewards.clear()
+        self.last_command.clear()
+        if joints is not None:
+            self._joints_by_stamp.put(stamp, joints)

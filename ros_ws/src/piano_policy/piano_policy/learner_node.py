@@ -30,7 +30,8 @@ from piano_policy.networks import NetworkConfig
 from piano_policy.replay import ReplayBuffer, sample_mixed
 from piano_policy.train import resolve_device
 from piano_policy.transitions import STREAMS, TransitionAssembler, load_bag, load_demonstrations
-from piano_score import ros_graph
+from piano_graph import ros_graph
+from piano_graph.parameters import ParameterDoc, config_parameters
 from piano_sim.hands import joint_names
 from piano_sim.observation import observation_space
 from piano_sim.physics import ctrl_range
@@ -83,6 +84,12 @@ class LearnerConfig:
     """Share of each DroQ batch drawn from the `demonstrations`."""
 
 
+BAGS = ParameterDoc("bags", [], "rosbag2 MCAP bags of the graph's topics to learn from")
+DEMONSTRATIONS = ParameterDoc(
+    "demonstrations", [], "bags of an expert's performances, in a replay of their own"
+)
+
+
 class LearnerNode(Node):
     """Trains DroQ from recorded and live transitions."""
 
@@ -91,9 +98,9 @@ class LearnerNode(Node):
         self.config = ros_graph.declare_config(self, LearnerConfig())
         self.droq_config = ros_graph.declare_config(self, DroQConfig())
         # declared by type: an empty list default would make it a byte array
-        bags = self.declare_parameter("bags", Parameter.Type.STRING_ARRAY).value or []
+        bags = self.declare_parameter(BAGS.name, Parameter.Type.STRING_ARRAY).value or []
         demonstrations = (
-            self.declare_parameter("demonstrations", Parameter.Type.STRING_ARRAY).value or []
+            self.declare_parameter(DEMONSTRATIONS.name, Parameter.Type.STRING_ARRAY).value or []
         )
         config = self.config
         if not 0.0 <= config.demo_ratio <= 1.0 or config.bc_updates < 0:
@@ -203,7 +210,19 @@ class LearnerNode(Node):
 
 def main(args=None):
     torch.set_num_threads(1)  # the sim and the other nodes need the other cores
-    ros_graph.run_node("learner_node", LearnerNode, (BagError, ValueError), args)
+    ros_graph.run_node(
+        "learner_node",
+        LearnerNode,
+        (BagError, ValueError),
+        args,
+        parameters=[
+            *config_parameters(LearnerConfig()),
+            *config_parameters(DroQConfig()),
+            BAGS,
+            DEMONSTRATIONS,
+        ],
+        summary=__doc__,
+    )
 
 
 if __name__ == "__main__":

@@ -22,9 +22,9 @@ from piano_policy.checkpoint import CheckpointError
 from piano_policy.graph_state import ObservationJoiner
 from piano_policy.layout import ObservationLayout
 from piano_policy.networks import NetworkConfig
-from piano_policy.player_topics import create_player_endpoints
+from piano_graph.player_topics import create_player_endpoints
 from piano_policy.policy import Policy
-from piano_score import goal_message, ros_graph
+from piano_graph import goal_message, ros_graph
 from piano_sim.actions import canonical_to_actuator
 from piano_sim.hands import joint_names
 from piano_sim.observation import flatten_observation, observation_space

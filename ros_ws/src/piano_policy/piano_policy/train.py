@@ -12,7 +12,6 @@ on them, then every DroQ batch takes ``--demo-ratio`` of its transitions from th
 ``--bc-weight`` (with a low ``--initial-temperature``) keeps the actor near them through RL.
 """
 
-import argparse
 import csv
 import io
 import json
@@ -26,6 +25,7 @@ from typing import Literal
 
 import numpy as np
 import torch
+import tyro
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
@@ -33,7 +33,7 @@ from piano_eval.bag import BagError
 from piano_eval.metrics import precision_recall_f1
 from piano_policy import checkpoint
 from piano_policy.checkpoint import CheckpointError
-from piano_policy.config import ConfigError, add_arguments, from_dict, from_flags, to_dict
+from piano_policy.config import ConfigError, from_dict, to_dict
 from piano_policy.droq import DroQ, DroQConfig
 from piano_policy.envs import (
     EVAL,
@@ -489,19 +489,16 @@ def _crossed(before: int, after: int, interval: int) -> bool:
 def parse_config(argv=None) -> tuple[TrainConfig, dict | None]:
     """The TrainConfig of a command line, and the checkpoint to resume (None if fresh).
 
-    One flag per field (see ``--help``). With ``--resume`` and an existing checkpoint, the run's
-    saved config is the base and only the flags in RESUME_MAY_CHANGE may differ from it.
+    One flag per field, nested configs' included (see ``--help``). With ``--resume`` and an
+    existing checkpoint, the run's saved config is the base and only the fields in
+    RESUME_MAY_CHANGE may differ from it. A flag value that a config rejects exits like any
+    other bad flag (status 2, tyro's message).
 
     Raises:
-        ConfigError: invalid values, or a resume that changes the run.
+        ConfigError: a run in ``--out`` without ``--resume``, or a resume that changes the run.
         CheckpointError: the checkpoint to resume cannot be read.
     """
-    parser = argparse.ArgumentParser(
-        prog="train", description="Train a DroQ policy (RoboPianist / RNN-MLP) in-process."
-    )
-    add_arguments(parser, TrainConfig)
-    given = vars(parser.parse_args(argv))
-    config = from_flags(TrainConfig, given)
+    config = _parse_flags(argv, TrainConfig())
     last = Path(config.out) / "checkpoints" / "last.pt"
     if not last.exists():
         return config, None
@@ -512,22 +509,36 @@ def parse_config(argv=None) -> tuple[TrainConfig, dict | None]:
         saved = from_dict(TrainConfig, payload["training"]["config"])
     except (KeyError, TypeError) as error:
         raise CheckpointError(f"{last} is not a training checkpoint ({error})") from None
-    merged = from_flags(TrainConfig, given, saved)
+    merged = _parse_flags(argv, saved)
+    saved_fields, merged_fields = _flat(to_dict(saved)), _flat(to_dict(merged))
     changed = [
         name
-        for name in given
-        if name not in RESUME_MAY_CHANGE and _value(merged, name) != _value(saved, name)
+        for name, value in merged_fields.items()
+        if name not in RESUME_MAY_CHANGE and value != saved_fields[name]
     ]
     if changed:
         raise ConfigError(f"--resume cannot change {', '.join(changed)} of the saved run")
     return merged, payload
 
 
-def _value(config: TrainConfig, name: str):
-    for part in (config, config.network, config.droq):
-        if name in type(part).__dataclass_fields__:
-            return getattr(part, name)
-    raise KeyError(name)
+def _parse_flags(argv, defaults: TrainConfig) -> TrainConfig:
+    # OmitArgPrefixes: --batch-size rather than --droq.batch-size (field names are unique)
+    return tyro.cli(
+        TrainConfig,
+        args=argv,
+        default=defaults,
+        prog="train",
+        description="Train a DroQ policy (RoboPianist / RNN-MLP) in-process.",
+        config=(tyro.conf.OmitArgPrefixes,),
+    )
+
+
+def _flat(values: dict) -> dict:
+    """The fields of a nested config dict, at any depth, by name."""
+    flat = {}
+    for name, value in values.items():
+        flat.update(_flat(value) if isinstance(value, dict) else {name: value})
+    return flat
 
 
 def main(argv=None) -> int:

@@ -58,13 +58,14 @@ def observations():
 def subprocess_env():
     """Environment for CLI subprocesses: the packages of this workspace importable."""
     import piano_eval
+    import piano_graph
     import piano_policy
     import piano_score
     import piano_sim
 
     roots = [
         str(Path(m.__file__).resolve().parents[1])
-        for m in (piano_policy, piano_sim, piano_score, piano_eval)
+        for m in (piano_policy, piano_sim, piano_score, piano_eval, piano_graph)
     ]
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([*roots, env.get("PYTHONPATH", "")])

@@ -57,18 +57,20 @@ def test_a_checkpoint_of_another_observation_size_is_refused(saved, piano_layout
         policy.act(np.zeros(685, np.float32))
 
 
-def test_corrupt_truncated_and_foreign_files_are_refused(saved, tmp_path):
+def test_corrupt_truncated_and_foreign_files_are_refused_in_one_line_of_ours(saved, tmp_path):
     _, path = saved
     data = path.read_bytes()
     cases = {
-        "garbage.pt": b"\x00not a checkpoint" * 10,
-        "truncated.pt": data[: len(data) // 2],
-        "empty.pt": b"",
+        "notes.txt": (b"a text file, not weights\n", "is not a torch checkpoint file"),
+        "garbage.pt": (b"\x00not a checkpoint" * 10, "is not a torch checkpoint file"),
+        "truncated.pt": (data[: len(data) // 2], "is a corrupt torch file (truncated or damaged)"),
+        "empty.pt": (b"", "is empty"),
     }
-    for name, content in cases.items():
+    for name, (content, reason) in cases.items():
         (tmp_path / name).write_bytes(content)
-        with pytest.raises(CheckpointError, match="corrupt or not a checkpoint"):
+        with pytest.raises(CheckpointError) as error:
             Policy.from_checkpoint(tmp_path / name)
+        assert str(error.value) == f"checkpoint {tmp_path / name} {reason}"
     torch.save({"weights": torch.zeros(2)}, tmp_path / "foreign.pt")
     with pytest.raises(CheckpointError, match="is not a piano_policy"):
         Policy.from_checkpoint(tmp_path / "foreign.pt")
@@ -79,7 +81,7 @@ def test_corrupt_truncated_and_foreign_files_are_refused(saved, tmp_path):
 def test_loading_never_unpickles_code(tmp_path):
     # weights_only=True refuses arbitrary objects instead of constructing them
     torch.save({"format": checkpoint.FORMAT, "x": fractions.Fraction(1, 3)}, tmp_path / "c.pt")
-    with pytest.raises(CheckpointError, match="corrupt or not a checkpoint"):
+    with pytest.raises(CheckpointError, match="holds objects other than tensors and plain data"):
         checkpoint.load(tmp_path / "c.pt")
 
 

@@ -39,11 +39,11 @@ def demonstration(tmp_path_factory):
     env = dict(os.environ, ROS_LOG_DIR=str(folder / "ros_log"))
     # A domain of its own (1..100), away from the graph fixture's first ones for this pid.
     env["ROS_DOMAIN_ID"] = str(1 + (os.getpid() * 7 + 50) % 100)
-    out = folder / "run"
-    cmd = [ROOT / "scripts" / "play", "--piece", piece, "--policy", "expert", "--out", out,
-           "--no-audio", "--timeout", "60"]  # fmt: skip
     # One retry: on a loaded machine the graph can miss its start (a play issue, not learning's).
-    for _ in range(2):
+    for attempt in range(2):
+        out = folder / f"run{attempt}"
+        cmd = ["ros2", "run", "piano_expert", "demonstrate", "--piece", piece, "--out", out,
+               "--timeout", "60"]  # fmt: skip
         result = subprocess.run(
             [str(c) for c in cmd], env=env, cwd=ROOT, capture_output=True, text=True, timeout=300
         )

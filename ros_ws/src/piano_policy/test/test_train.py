@@ -1,15 +1,16 @@
 import csv
 import dataclasses
+import re
 import subprocess
 import sys
 import warnings
 
+import docstring_parser
 import numpy as np
 import pytest
 import torch
 
 from piano_policy import checkpoint
-from piano_policy.config import field_docs, flag_names
 from piano_policy.droq import DroQConfig
 from piano_policy.networks import NetworkConfig
 from piano_policy.policy import Policy
@@ -46,19 +47,30 @@ def train_cli(env, *args):
     )
 
 
-def test_every_config_field_is_a_documented_flag(capsys):
+def one_line(text: str) -> str:
+    """tyro's help or error panel as one line: no box drawing, single spaces."""
+    return " ".join(re.sub("[\u2500-\u257f]", " ", text).split())
+
+
+def test_every_config_field_is_a_flag_with_its_docstring_and_default(capsys):
     with pytest.raises(SystemExit) as exit_status:
         main(["--help"])
     assert exit_status.value.code == 0
     result = capsys.readouterr()
     assert result.out.startswith("usage: train")
+    text = one_line(result.out)
     for cls in (TrainConfig, NetworkConfig, DroQConfig):
-        docs = field_docs(cls)
+        defaults = cls()
+        docs = {p.arg_name: p.description for p in docstring_parser.parse_from_object(cls).params}
         for field in dataclasses.fields(cls):
+            value = getattr(defaults, field.name)
+            if dataclasses.is_dataclass(value):
+                continue
             assert docs.get(field.name), f"{cls.__name__}.{field.name} has no docstring"
-    for name in flag_names(TrainConfig):
-        assert "--" + name.replace("_", "-") in result.out
-    assert "--no-resume" in result.out and "{mlp,rnn,gru,lstm,attention}" in result.out
+            shown = " ".join(map(str, value)) if isinstance(value, tuple) else str(value)
+            assert "--" + field.name.replace("_", "-") in text
+            assert f"{' '.join(docs[field.name].split())} (default: {shown})" in text
+    assert "--no-resume" in text and "{mlp,rnn,gru,lstm,attention}" in text
 
 
 def test_pendulum_run_through_the_cli_leaves_a_checkpoint_and_metrics_then_resumes(
@@ -157,15 +169,22 @@ def test_piano_run_scores_keys_and_pedal_and_resumes(tmp_path):
     assert policy.layout.size == 1130 and policy.network.encoder == "rnn"
 
 
-def test_bad_flags_fail_with_one_line_errors(tmp_path, capsys):
+def test_bad_flags_fail_with_an_error_naming_the_problem(tmp_path, capsys):
     assert main(["--env", "atari", "--out", str(tmp_path / "a")]) == 2
     assert "train: error: unknown env 'atari'" in capsys.readouterr().err
-    assert main([*PENDULUM, "--steps", "0", "--out", str(tmp_path / "b")]) == 2
-    assert "steps must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_status:  # a value the config rejects: a bad flag
+        main([*PENDULUM, "--steps", "0", "--out", str(tmp_path / "b")])
+    assert exit_status.value.code == 2
+    assert "steps must be >= 1, got 0" in one_line(capsys.readouterr().err)
+    with pytest.raises(SystemExit):  # a nested config's own check
+        main([*PENDULUM, "--num-critics", "0", "--out", str(tmp_path / "b")])
+    assert "num_critics and updates_per_step must be >= 1" in one_line(capsys.readouterr().err)
     assert main([*PENDULUM, "--encoder", "rnn", "--out", str(tmp_path / "c")]) == 2
     assert "use --encoder mlp" in capsys.readouterr().err
     if not torch.cuda.is_available():
         assert main([*PENDULUM[:-2], "--device", "cuda", "--out", str(tmp_path / "d")]) == 2
         assert "no CUDA device" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exit_status:
         main(["--encoder", "cnn"])
+    assert exit_status.value.code == 2
+    assert "invalid choice 'cnn' for argument '--encoder'" in one_line(capsys.readouterr().err)

@@ -3,9 +3,8 @@
     inspect fur_elise [--png roll.png] [--fingering annotated|planned|none]
 
 Prints the duration, the notes per hand, the polyphony, the range, the pedal, where the
-fingering comes from and the notes no fingering can reach; writes the trajectory's piano roll
-(keys coloured by finger, the pedal below) to --png, by default <piece>.png in the current
-directory.
+fingering comes from and the notes no fingering can reach; with --png, writes the trajectory's
+piano roll (keys coloured by finger, the pedal below) there. Without it, no file is written.
 """
 
 import argparse
@@ -88,7 +87,7 @@ def main(argv=None) -> int:
     """Entry point of `inspect`."""
     parser = argparse.ArgumentParser(prog="inspect", description=__doc__.splitlines()[0])
     cli.add_piece_arguments(parser)
-    parser.add_argument("--png", type=Path, help="piano-roll image path (default <piece>.png)")
+    parser.add_argument("--png", type=Path, help="write the piano roll to this PNG")
     parser.add_argument("--fingering", choices=FINGERING_MODES, default="annotated")
     parser.add_argument("--control-timestep", type=float, default=0.05, help="seconds per frame")
     args = parser.parse_args(argv)
@@ -98,9 +97,9 @@ def main(argv=None) -> int:
         fingering = score.with_fingering(args.fingering)
         trajectory = score.trajectory(args.control_timestep, args.fingering)
         print("\n".join(report(score, fingering, trajectory)))
-        png = args.png or Path.cwd() / f"{score.name}.png"
-        plot_piano_roll(trajectory, png)
-        print(f"piano roll   {png}")
+        if args.png:
+            plot_piano_roll(trajectory, args.png)
+            print(f"piano roll   {args.png}")
 
     return cli.run("inspect", body)
 

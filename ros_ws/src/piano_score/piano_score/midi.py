@@ -145,7 +145,7 @@ def read_midi(path: str | Path, *, drop_out_of_range: bool = False) -> Score:
             pitches = [r[1] for r in off_keyboard]
             raise ScoreError(
                 f"{path}: {_count(len(off_keyboard))} outside the keyboard A0-C8 (MIDI pitches "
-                f"{min(pitches)}..{max(pitches)}); drop them with drop_out_of_range"
+                f"{min(pitches)}..{max(pitches)}); drop them with --drop-out-of-range"
             )
         warnings.warn(f"{path}: dropped {_count(len(off_keyboard))} outside A0-C8", stacklevel=2)
         raw = [r for r in raw if on_keyboard(r[1])]

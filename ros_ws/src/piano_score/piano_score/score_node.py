@@ -11,7 +11,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from piano_interfaces.msg import EpisodeEvent, GoalWindow, KeyboardState
-from piano_score import goal_message, ros_graph
+from piano_graph import goal_message, ros_graph
 from piano_score.config import ScoreConfig, load_trajectory
 from piano_score.music import ScoreError
 

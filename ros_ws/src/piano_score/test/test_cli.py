@@ -1,6 +1,7 @@
 """The inspect and export tools, run as their entry points and as processes."""
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -43,11 +44,12 @@ def test_inspect_reports_a_piece_and_writes_its_piano_roll(tmp_path, capsys):
     assert png.read_bytes().startswith(PNG_SIGNATURE)
 
 
-def test_inspect_writes_the_png_in_the_current_directory_by_default(tmp_path, monkeypatch, capsys):
+def test_inspect_writes_no_file_unless_asked(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert inspect_cli.main(["twinkle", "--fingering", "none"]) == 0
-    assert "fingering    none" in capsys.readouterr().out
-    assert (tmp_path / "twinkle.png").read_bytes().startswith(PNG_SIGNATURE)
+    out = capsys.readouterr().out
+    assert "fingering    none" in out and "piano roll" not in out
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_inspect_lists_unreachable_notes(midi, tmp_path, capsys):
@@ -118,6 +120,15 @@ def test_dropping_notes_off_the_keyboard_warns_with_a_count(midi, tmp_path, caps
     captured = capsys.readouterr()
     assert "inspect: warning:" in captured.err and "dropped 1 note outside A0-C8" in captured.err
     assert "dropped      1 notes outside A0-C8" in captured.out
+
+
+def test_the_out_of_range_hint_names_a_flag_that_works(midi, tmp_path, capsys):
+    events = [(0, midi.on(10)), (480, midi.off(10)), (0, midi.on(60)), (480, midi.off(60))]
+    path = str(midi.write([events], name="wide.mid"))
+    for tool, argv in [(inspect_cli, [path]), (export_cli, [path, str(tmp_path / "o.mid")])]:
+        assert tool.main(argv) == 2
+        flag = re.search(r"drop them with (\S+)", capsys.readouterr().err).group(1)
+        assert tool.main([*argv, flag]) == 0, flag
 
 
 def test_a_bad_file_as_a_process_gives_no_traceback(tmp_path):

@@ -141,7 +141,8 @@ def test_notes_off_the_keyboard_fail_or_are_dropped_with_a_count(midi):
     path = midi.write([events])
     with pytest.raises(ScoreError) as excinfo:
         load_score(path)
-    one_line_error(excinfo, str(path), "2 notes outside the keyboard", "12..120")
+    one_line_error(excinfo, str(path), "2 notes outside the keyboard", "12..120",
+                   "drop them with --drop-out-of-range")  # fmt: skip
     with pytest.warns(UserWarning, match="dropped 2 notes outside A0-C8"):
         score = load_score(path, drop_out_of_range=True)
     assert [n.pitch for n in score.notes] == [60] and score.num_dropped == 2

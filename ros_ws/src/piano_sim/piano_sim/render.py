@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from piano_score import topics
+from piano_graph import topics
 from piano_sim.errors import ConfigError, PianoSimError
 
 PRESSED_KEY_RGBA = (0.2, 0.8, 0.2, 1.0)

@@ -2,8 +2,9 @@
 
 lockstep (default): publish the state of step k (joint_states, keyboard, /clock), wait for the
 goal and the command of step k, step, publish the reward of step k and the state of step k + 1.
-At the end of the piece (or a termination) it publishes the final state and an END event,
-resets and starts the next episode. The state of a step still unanswered is published again
+At the end of the piece (or a termination) it publishes the final state and an END event
+(naming the piece and its length, which the sim learns from the score's goals), resets and
+starts the next episode. The state of a step still unanswered is published again
 every `republish_period` s, for nodes that joined late; consumers drop what they already had.
 realtime: steps on a wall-clock timer with the latest valid command held.
 
@@ -16,12 +17,14 @@ import dataclasses
 import time
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from piano_graph import goal_message, ros_graph
 from piano_interfaces.msg import EpisodeEvent, GoalWindow, HandCommand, KeyboardState, RewardTerms
-from piano_score import goal_message, ros_graph
 from piano_sim.errors import PianoSimError
 from piano_sim.goal import Goal, goal_window
 from piano_sim.physics import PianoPhysics
@@ -29,6 +32,7 @@ from piano_sim.scene import SceneConfig
 from piano_sim.task import PianoTask, TaskConfig
 
 MODES = ("lockstep", "realtime")
+WAIT_LOG_PERIOD_S = 5.0  # how often the wait for subscribers says what it waits for
 # The score node owns the piece's timing and the policy its observation; the sim takes only
 # the task options that change what it simulates or how it scores.
 SIM_TASK_FIELDS = (
@@ -53,9 +57,27 @@ class SimNodeConfig:
     """Stop stepping after this many episodes (0: run forever)."""
     wait_for_subscribers: int = 0
     """Start the first episode once this many nodes listen to the keyboard state (score,
-    player, evaluator, recorder...), so that none misses the first steps."""
+    player, evaluator, recorder...), so that none misses the first steps; until then it says
+    every few seconds what it still waits for."""
     republish_period: float = 1.0
     """Seconds before the state of an unanswered step is published again (settable live)."""
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got '{self.mode}'")
+        if self.max_episodes < 0:
+            raise ValueError(
+                f"max_episodes must be >= 0 (0: run forever), got {self.max_episodes}"
+            )
+        if self.wait_for_subscribers < 0:
+            raise ValueError(f"wait_for_subscribers must be >= 0, got {self.wait_for_subscribers}")
+        check_republish_period(self.republish_period)
+
+
+def check_republish_period(seconds):
+    """Raises ValueError unless `seconds` is a valid republish_period."""
+    if not seconds > 0:
+        raise ValueError(f"republish_period must be > 0 s, got {seconds}")
 
 
 class CommandError(ValueError):
@@ -91,8 +113,6 @@ class SimNode(Node):
     def __init__(self):
         super().__init__("sim_node")
         self.config = ros_graph.declare_config(self, SimNodeConfig())
-        if self.config.mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got '{self.config.mode}'")
         scene = ros_graph.declare_config(self, SceneConfig())
         task_defaults = TaskConfig()
         task_values = {
@@ -111,6 +131,7 @@ class SimNode(Node):
         self.episode = -1
         self.step_index = 0
         self.num_steps = None
+        self.piece = ""  # the piece the score's goals name, learnt with the episode's first goal
         self.goal = None
         self.command = None
         self.done = False
@@ -125,8 +146,13 @@ class SimNode(Node):
         )
         self.clock_pub = self.create_publisher(Clock, ros_graph.TOPIC_CLOCK, 10)
         qos = ros_graph.STEP_QOS
-        self.create_subscription(GoalWindow, ros_graph.TOPIC_GOAL, self.on_goal, qos)
-        self.create_subscription(HandCommand, ros_graph.TOPIC_COMMAND, self.on_command, qos)
+        self.goal_sub = self.create_subscription(
+            GoalWindow, ros_graph.TOPIC_GOAL, self.on_goal, qos
+        )
+        self.command_sub = self.create_subscription(
+            HandCommand, ros_graph.TOPIC_COMMAND, self.on_command, qos
+        )
+        self.add_on_set_parameters_callback(self.on_set_parameters)
         self.last_publish = time.monotonic()
         if self.config.mode == "lockstep":
             self.create_timer(0.1, self.republish_if_waiting)
@@ -138,15 +164,41 @@ class SimNode(Node):
             f"{self.resolve_topic_name(ros_graph.TOPIC_GOAL)} and commands on "
             f"{self.resolve_topic_name(ros_graph.TOPIC_COMMAND)}"
         )
+        self.next_wait_log = time.monotonic()
         self.start_timer = self.create_timer(0.05, self.start_when_listened)
+
+    def on_set_parameters(self, parameters):
+        for parameter in parameters:
+            if parameter.name == "republish_period":
+                try:
+                    check_republish_period(parameter.value)
+                except ValueError as error:
+                    return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
 
     # Episodes.
 
     def start_when_listened(self):
-        if self.keyboard_pub.get_subscription_count() >= self.config.wait_for_subscribers:
+        listeners = self.keyboard_pub.get_subscription_count()
+        if listeners >= self.config.wait_for_subscribers:
             self.start_timer.cancel()
             self.started = True
             self.start_episode()
+        elif time.monotonic() >= self.next_wait_log:
+            self.next_wait_log = time.monotonic() + WAIT_LOG_PERIOD_S
+            self.get_logger().info(self.what_the_start_waits_for(listeners))
+
+    def what_the_start_waits_for(self, listeners):
+        unheard = [p.topic_name for p in (self.joint_pub, self.keyboard_pub)
+                   if p.get_subscription_count() == 0]  # fmt: skip
+        unfed = [s.topic_name for s in (self.goal_sub, self.command_sub)
+                 if self.count_publishers(s.topic_name) == 0]  # fmt: skip
+        return (
+            f"waiting for {self.config.wait_for_subscribers} subscribers of "
+            f"{self.keyboard_pub.topic_name} before the first episode: {listeners} so far"
+            + (f"; no subscriber yet on {', '.join(unheard)}" if unheard else "")
+            + (f"; no publisher yet on {', '.join(unfed)}" if unfed else "")
+        )
 
     def start_episode(self):
         if self.config.max_episodes and self.episode + 1 >= self.config.max_episodes:
@@ -157,6 +209,7 @@ class SimNode(Node):
         self.task.reset(np.random.default_rng([self.config.seed, self.episode]))
         self.step_index = 0
         self.num_steps = None
+        self.piece = ""
         self.goal = None
         if self.config.mode == "lockstep":
             self.command = None  # realtime holds the last command across episodes
@@ -177,6 +230,7 @@ class SimNode(Node):
         msg = EpisodeEvent(event=event, episode=self.episode, step=self.step_index)
         msg.header.stamp = self.stamp()
         msg.num_steps = self.num_steps or 0
+        msg.piece = self.piece
         msg.seed = self.config.seed
         msg.terminated = terminated
         msg.reason = reason
@@ -229,6 +283,7 @@ class SimNode(Node):
         window = goal_window(arrays["keys"], arrays["sustain"])
         self.goal = Goal(window, arrays["fingering"], arrays["key_fingers"])
         self.num_steps = msg.num_steps
+        self.piece = msg.piece
         if self.config.mode == "lockstep":
             self.try_step()
 
@@ -288,7 +343,9 @@ class SimNode(Node):
 
 
 def main(args=None):
-    ros_graph.run_node("sim_node", SimNode, (PianoSimError, ValueError), args)
+    # a parameter given with the wrong type (republish_period:=0) is a bad parameter too
+    errors = (PianoSimError, ValueError, InvalidParameterTypeException)
+    ros_graph.run_node("sim_node", SimNode, errors, args)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,6 @@ A bag is a directory holding ``<name>_0.mcap`` and ``metadata.yaml``, laid out a
 Messages are raw CDR bytes. Nothing here imports rclpy.
 """
 
-from .cdr import cdr_length, trim_cdr
 from .decode import DecodedMessages
 from .errors import (
     BagDamage,
@@ -14,7 +13,6 @@ from .errors import (
     BagError,
     BagFormatError,
     BagTopicError,
-    CdrError,
     MessageDefinitionError,
 )
 from .layout import TopicInfo, bag_files
@@ -36,7 +34,6 @@ __all__ = [
     "BagInfo",
     "BagMessage",
     "BagWriter",
-    "CdrError",
     "DecodedMessages",
     "MessageDefinitionError",
     "MessageSchema",
@@ -44,7 +41,6 @@ __all__ = [
     "RecoverReport",
     "TopicInfo",
     "bag_files",
-    "cdr_length",
     "full_type_name",
     "info",
     "message_schema",
@@ -53,6 +49,5 @@ __all__ = [
     "read_messages",
     "read_so_far",
     "recover",
-    "trim_cdr",
     "type_hash",
 ]

@@ -19,10 +19,6 @@ class MessageDefinitionError(BagError):
     """A message type name is invalid or its definition cannot be found or parsed."""
 
 
-class CdrError(BagError):
-    """CDR bytes do not match their message definition."""
-
-
 @dataclass(frozen=True)
 class BagDamage:
     """What is wrong with a bag file that could only be read in part.

@@ -169,8 +169,8 @@ class BagWriter:
 
         Args:
             topic: a topic added with :meth:`add_topic`.
-            data: the exact CDR bytes, encapsulation header included (trim the output of
-                ``rclpy.serialization.serialize_message`` with :func:`piano_eval.bag.trim_cdr`).
+            data: the exact CDR bytes, encapsulation header included, as a raw subscription
+                delivers them (``serialize_message`` may pad a message beyond its length).
             log_time: the receive time in ns since the epoch.
             publish_time: the send time in ns; the log time if not given.
             sequence: the publisher's sequence number (uint32), 0 if unknown.

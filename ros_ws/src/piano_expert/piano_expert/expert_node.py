@@ -1,12 +1,13 @@
 """The expert node: the scripted IK pianist in the graph, interchangeable with policy_node.
 
 It prepares the piece exactly as the score node does (the same ScoreConfig parameters) and
-plans it once; for each KeyboardState (episode, step) it takes the JointState of the same
-stamp, asks the expert for the command of that step and publishes it. Goal windows that differ
-from its own plan (the score node plays another piece) are reported, once per episode.
+plans it once, logging in one line the notes it skips (those without a finger); for each
+KeyboardState (episode, step) it takes the JointState of the same stamp, asks the expert for
+the command of that step and publishes it. Goal windows that differ from its own plan (the
+score node plays another piece) are reported, once per episode.
 
 With ``forearm_search`` the forearm commands are searched as in-process
-(``piano_policy.forearm_search``, settings ``search.window`` ...): the node steps its own copy
+(``piano_expert.forearm_search``, settings ``search.window`` ...): the node steps its own copy
 of the scene with the commands it publishes, the state the search starts from. As long as the
 measured joints are the copy's, bit for bit, it plays what the in-process search plays; where
 they differ (the sim node has other scene options, or a hand offset) it says so and plays the
@@ -17,11 +18,13 @@ import numpy as np
 from rclpy.node import Node
 
 from piano_interfaces.msg import HandCommand
-from piano_policy.expert import Expert, ExpertError
-from piano_policy.forearm_search import ForearmSearch, SearchConfig
-from piano_policy.graph_state import stamp_ns
-from piano_policy.player_topics import create_player_endpoints
-from piano_score import goal_message, ros_graph
+from piano_expert.errors import ExpertError
+from piano_expert.expert import Expert
+from piano_expert.forearm_search import ForearmSearch, SearchConfig
+from piano_expert.planning import describe_skipped
+from piano_policy.graph_state import RecentArrivals, stamp_ns
+from piano_graph.player_topics import create_player_endpoints
+from piano_graph import goal_message, ros_graph
 from piano_score.config import ScoreConfig, load_trajectory
 from piano_score.music import ScoreError
 from piano_sim.errors import PianoSimError
@@ -46,15 +49,18 @@ class ExpertNode(Node):
         self.search = ForearmSearch(self.expert, physics, search_config) if search else None
         self.physics = physics
         self.searching = search
-        self.joints = {}
+        self.joints = RecentArrivals(8)  # only the latest states can still be asked for
         self.pending = {}
         self.last_answer = None
         self.warned_episodes = set()
         self.publisher = create_player_endpoints(
             self, self.on_joints, self.on_keyboard, self.on_goal
         )
-        self.get_logger().info(
-            f"expert planned '{self.trajectory.name}' ({len(self.trajectory)} steps)"
+        skipped = self.expert.skipped_notes
+        log = self.get_logger().warning if skipped else self.get_logger().info
+        log(
+            f"expert planned '{self.trajectory.name}' ({len(self.trajectory)} steps): "
+            + describe_skipped(skipped)
         )
 
     def on_joints(self, msg):
@@ -65,12 +71,10 @@ class ExpertNode(Node):
             self.get_logger().error(f"joint_states lacks joint {error}")
             return
         stamp = stamp_ns(msg.header.stamp)
-        self.joints[stamp] = positions
+        self.joints.put(stamp, positions)
         keyboard = self.pending.pop(stamp, None)
         if keyboard is not None:
             self.answer(keyboard, positions)
-        for old in sorted(self.joints)[:-8]:  # only the latest states can still be asked for
-            del self.joints[old]
 
     def on_keyboard(self, msg):
         last = self.last_answer

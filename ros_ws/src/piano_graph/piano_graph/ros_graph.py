@@ -5,11 +5,14 @@ Topics are relative to the node's namespace under `piano/`, so the default graph
 joined on it, never on arrival time.
 """
 
+import sys
+
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from piano_score import topics
+from piano_graph import topics
+from piano_graph.parameters import help_text, wants_help
 
 NAMESPACE = topics.NAMESPACE
 TOPIC_JOINT_STATES = f"{NAMESPACE}/{topics.JOINT_STATES}"
@@ -74,12 +77,18 @@ def config_with_parameters(config, parameters):
     return dataclasses.replace(config, **changes)
 
 
-def run_node(name, make_node, startup_errors=(), args=None):
+def run_node(name, make_node, startup_errors=(), args=None, parameters=(), summary=""):
     """The main of a node: init, build, spin until Ctrl-C or shutdown, clean up.
 
-    An error of `startup_errors` while building (bad parameters, a missing file) prints one
-    line naming the node and the problem and exits with status 2, instead of a traceback.
+    ``--help`` (before any ``--ros-args``) prints ``summary`` and the node's ``parameters``
+    (``piano_graph.parameters.ParameterDoc``) and exits without starting ROS. An error of
+    `startup_errors` while building (bad parameters, a missing file) prints one line naming
+    the node and the problem and exits with status 2, instead of a traceback.
     """
+    argv = sys.argv if args is None else args
+    if wants_help(argv):
+        print(help_text(name, summary, parameters), end="")
+        raise SystemExit(0)
     rclpy.init(args=args)
     try:
         node = make_node()

@@ -4,12 +4,18 @@ forearm search."""
 import subprocess
 import sys
 
+import mido
 import numpy as np
 import pytest
 
+from piano_eval.episodes import play_episode
 from piano_eval.metrics import precision_recall_f1
-from piano_policy.expert import Expert, ExpertConfig, ExpertError, finger_presses, play_episode
-from piano_policy.forearm_search import ForearmSearch, SearchConfig
+from piano_expert.config import ExpertConfig
+from piano_expert.errors import ExpertError
+from piano_expert.expert import Expert
+from piano_expert.forearm_search import ForearmSearch, SearchConfig
+from piano_expert.ik import IKConfig
+from piano_expert.planning import SkippedNote, describe_skipped, finger_presses
 from piano_score.music import load_score
 from piano_score.trajectory import NUM_KEYS, NoteTrajectory
 from piano_sim.env import make_env
@@ -19,7 +25,8 @@ A2, E3, A3, C4, D4_SHARP, F5, G5 = 24, 31, 36, 39, 42, 56, 58
 
 
 def trajectory(num_frames, notes, sustain=()):
-    """Notes (key, finger, onset, offset) in frames; ``sustain`` the frames of the pedal."""
+    """Notes (key, finger, onset, offset) in frames, finger -1 for none; ``sustain`` the frames
+    of the pedal."""
     keys = np.zeros((num_frames, NUM_KEYS), bool)
     fingers = np.full((num_frames, NUM_KEYS), -1, np.int8)
     for key, finger, onset, offset in notes:
@@ -66,7 +73,7 @@ def test_the_pedal_follows_the_score():
 
 def test_twinkle_is_played_well():
     episode = play(load_score("twinkle").trajectory())
-    precision, recall, f1 = precision_recall_f1(episode.goal_keys, episode.key_activation)
+    precision, recall, f1 = episode.key_scores
     # What limits it: the first note is due before the hand can get there from its rest
     # place, and the thumb presses late or weakly now and then.
     assert precision > 0.97 and f1 > 0.9, (precision, recall, f1)
@@ -160,7 +167,8 @@ def test_a_touching_fingertip_is_aimed_below_its_touch_target_and_does_not_press
 
 def test_presses_lead_the_onset_and_leave_a_released_step_between_repeats():
     config = ExpertConfig(touch_lead=1, press_lead=0, release_lead=0)
-    presses = finger_presses(trajectory(30, [(53, 1, 5, 10), (53, 1, 11, 20)]), config)
+    presses, skipped = finger_presses(trajectory(30, [(53, 1, 5, 10), (53, 1, 11, 20)]), config)
+    assert skipped == []
     first, second = presses[1]
     assert (first.key, first.start, first.push, first.end) == (53, 4, 5, 10)
     # the repeat's touch would start at the first note's last step: it waits one step
@@ -170,7 +178,7 @@ def test_presses_lead_the_onset_and_leave_a_released_step_between_repeats():
 
 def test_the_thumb_has_its_own_leads():
     config = ExpertConfig(thumb_touch_lead=3, thumb_press_lead=2)
-    (press,) = finger_presses(trajectory(30, [(C4, 0, 10, 20)]), config)[0]
+    (press,) = finger_presses(trajectory(30, [(C4, 0, 10, 20)]), config)[0][0]
     assert (press.start, press.push, press.end) == (7, 8, 20)
 
 
@@ -178,10 +186,68 @@ def test_the_fingering_is_required():
     unfingered = NoteTrajectory(keys=np.ones((5, NUM_KEYS), bool), sustain=np.zeros(5, bool))
     with pytest.raises(ExpertError, match="no fingering"):
         finger_presses(unfingered, ExpertConfig())
-    partly = trajectory(10, [(53, 1, 0, 5)])
-    partly.keys[2, 60] = True  # a note without a finger
-    with pytest.raises(ExpertError, match="key 60 at frame 2 has no finger"):
-        finger_presses(partly, ExpertConfig())
+
+
+def test_a_note_without_a_finger_is_skipped_reported_and_the_rest_played():
+    # the right index's F5, the unfingered G5 over it, then the right middle finger's A5: the
+    # last note's key only changes its finger halfway, its unfingered half is skipped alone
+    A5 = 60
+    piece = trajectory(40, [(F5, 1, 5, 15), (G5, -1, 8, 20), (A5, 2, 22, 28), (A5, -1, 28, 32)])
+    env = make_env(piece, seed=0)
+    expert = Expert(piece, env.physics)
+    assert expert.skipped_notes == [
+        SkippedNote(G5, 8, 20, "no finger"),
+        SkippedNote(A5, 28, 32, "no finger"),
+    ]
+    assert [[(p.key, p.end) for p in presses] for presses in expert.presses[1:3]] == [
+        [(F5, 15)],
+        [(A5, 28)],
+    ]
+    assert describe_skipped(expert.skipped_notes) == (
+        "2 notes skipped (no finger): key 58 (G5) frames 8-19, key 60 (A5) frames 28-31"
+    )
+    episode = play_episode(env, expert, seed=0)
+    played = np.zeros((40, NUM_KEYS), bool)
+    played[5:15, F5] = played[22:28, A5] = True
+    assert np.array_equal(episode.key_activation, played)
+    assert describe_skipped([]) == "no note skipped"
+
+
+def write_midi_with_mido(path):
+    """A type-1 file as other programs write it (a tempo track, note-offs as note_on velocity
+    0, running status), beats of 0.5 s: a rest, C4 D4 E4, a rest, C4 with F5, a chord wider
+    than the right hand's span, a rest, E4."""
+    midi = mido.MidiFile(type=1, ticks_per_beat=480)
+    tempo = mido.MidiTrack(
+        [mido.MetaMessage("set_tempo", tempo=mido.bpm2tempo(120)), mido.MetaMessage("end_of_track")]
+    )
+    events = []  # (tick, velocity, pitch): note-offs sort before note-ons of the same tick
+    for beat, pitches in enumerate([[], [60], [62], [64], [], [60, 77], [], [64]]):
+        for pitch in pitches:
+            events += [(beat * 480, 70, pitch), ((beat + 1) * 480, 0, pitch)]
+    piano = mido.MidiTrack([mido.Message("program_change", program=0)])
+    now = 0
+    for tick, velocity, pitch in sorted(events):
+        piano.append(mido.Message("note_on", note=pitch, velocity=velocity, time=tick - now))
+        now = tick
+    piano.append(mido.MetaMessage("end_of_track"))
+    midi.tracks += [tempo, piano]
+    midi.save(path)
+
+
+def test_a_midi_file_with_a_note_no_finger_reaches_is_played_without_it(tmp_path):
+    write_midi_with_mido(tmp_path / "wide_chord.mid")
+    piece = load_score(tmp_path / "wide_chord.mid").trajectory()
+    env = make_env(piece, seed=0)
+    expert = Expert(piece, env.physics)
+    (skipped,) = expert.skipped_notes
+    assert (skipped.key, skipped.onset, skipped.reason) == (60 - 21, 50, "no finger")  # C4
+    assert piece.keys[skipped.onset : skipped.offset, skipped.key].all()
+    episode = play_episode(env, expert, seed=0)
+    fingered = episode.goal_keys & (piece.key_fingers[: len(episode)] >= 0)
+    _, recall, f1 = precision_recall_f1(fingered, episode.key_activation)
+    assert recall > 0.9 and f1 > 0.9, (recall, f1)
+    assert not episode.key_activation[skipped.onset : skipped.offset, skipped.key].any()
 
 
 def test_act_is_deterministic_and_checks_its_input():
@@ -212,11 +278,80 @@ def test_the_reduced_action_space_is_played_too():
     assert not episode.key_activation[:, np.arange(NUM_KEYS) != F5].any()
 
 
-def test_config_values_are_checked():
-    with pytest.raises(ExpertError, match="press_lead"):
-        ExpertConfig(press_lead=-1)
-    with pytest.raises(ExpertError, match="thumb_force"):
-        ExpertConfig(thumb_force=-1.0)
+@pytest.mark.parametrize(
+    "values, message",
+    [
+        ({"press_lead": -1}, "press_lead must be >= 0"),
+        ({"thumb_force": -1.0}, "thumb_force must be >= 0"),
+        ({"approach_frames": 1.5}, "approach_frames must be a whole number"),
+        ({"hover_height": float("nan")}, "hover_height must be finite"),
+        ({"offline_solves": 0}, "offline_solves must be > 0"),
+        ({"finger_share": 1.5}, "finger_share must be in"),
+        ({"anchor_weights": (0.0, 1.0, 2.0)}, "anchor_weights must be 4"),
+        ({"descend_tolerance": (0.009, -0.003)}, "descend_tolerance must be 2"),
+        ({"rest_x_range": ((0.07, -0.04), (0.045, 0.07))}, "rest_x_range must be two"),
+        ({"seed_posture": (("WRJ9", 0.3),)}, "seed_posture names unknown joints"),
+        ({"seed_posture": (("WRJ1", 0.3), ("WRJ1", 0.2))}, "seed_posture names a joint twice"),
+    ],
+)
+def test_config_values_are_checked(values, message):
+    with pytest.raises(ExpertError, match=message):
+        ExpertConfig(**values)
+
+
+# A value of each setting unlike its default, and how far it shows (plan, or the commands).
+CHANGED_SETTINGS = {
+    "press_depth": 0.0, "thumb_press_depth": 0.0, "push_depth": 0.0, "finger_force": 0.0,
+    "thumb_force": 0.0, "approach_frames": 1, "touch_lead": 0, "thumb_touch_lead": 0,
+    "press_lead": 1, "thumb_press_lead": 0, "release_lead": 1, "hover_height": 0.03,
+    "thumb_hover_height": 0.03, "rest_height": 0.03, "release_lift": 0.02,
+    "black_press_length": 0.03, "black_edge_margin": 0.01, "white_press_margin": 0.02,
+    "thumb_edge_margin": 0.01, "finger_share": 0.5, "key_y_slack": 0.003,
+    "rest_y_slack": (0.01, 0.01), "rest_x_range": ((0.0, 0.07), (0.05, 0.07)),
+    "hover_z_slack": 0.0, "rest_z_slack": 0.0, "knuckle_clearance": 0.02, "knuckle_room": 0.05,
+    "knuckle_weight": 0.1, "descend_tolerance": (0.0, 0.0), "stay_tolerance": (0.0, 0.0),
+    "along_tolerance": 0.0, "move_tolerance": 0.5, "down_height": 0.1, "lift_clearance": 0.1,
+    "max_aim_correction": 0.0, "push_axis_weights": (1.0, 1.0, 1.0), "touch_overshoot": 0.0,
+    "servo_overshoot": 1.0, "thumb_descent": 0.001, "aim_feedback": 0.0,
+    "seed_posture": (("WRJ1", 0.0),), "nominal_slack": (0.01, 0.01, 0.01), "posture_weight": 0.01,
+    "wrist_yaw_posture_weight": 0.001, "forearm_depth_posture_weight": 0.1, "offline_solves": 1,
+    "anchor_weights": (0.0, 0.0, 1.0, 1.0), "tip_weights": (1.0, 1.0, 1.0, 1.0),
+    "forearm_depth": 0.01, "forearm_horizon": 5, "forearm_regulariser": 1.0,
+    "forearm_feedback": 0.0, "thumb_inset": 0.0, "hand_clearance": 0.2,
+}  # fmt: skip
+
+
+def commands_of(piece, env, config):
+    """The expert of ``config``: its plan, and its commands of a whole episode of ``env``."""
+    expert = Expert(piece, env.physics, config)
+    env.reset(seed=0)
+    commands = []
+    for step in range(len(expert)):
+        commands.append(expert.act(step, env.physics.joint_positions))
+        env.step_command(commands[-1])
+    return expert.plan, np.array(commands)
+
+
+def test_every_setting_but_the_ik_s_changes_what_the_expert_does():
+    from dataclasses import fields
+
+    # both hands' thumbs close together on a black and a white key, then a leap
+    piece = trajectory(16, [(A3, 5, 3, 9), (D4_SHARP, 1, 2, 8), (C4, 0, 9, 13), (G5, 3, 10, 15)])
+    env = make_env(piece, seed=0)
+    quick = IKConfig(iterations=3)  # which settings are used is asked, not how well it plays
+    default_plan, default_commands = commands_of(piece, env, ExpertConfig(ik=quick))
+    assert set(CHANGED_SETTINGS) == {f.name for f in fields(ExpertConfig)} - {"ik"}
+    unchanged = []
+    for name, value in CHANGED_SETTINGS.items():
+        config = ExpertConfig(ik=quick, **{name: value})
+        plan = Expert(piece, env.physics, config).plan
+        planned_alike = all(
+            np.array_equal(getattr(plan, part), getattr(default_plan, part))
+            for part in ("state", "targets", "slack", "weights", "forearm_command")
+        )
+        if planned_alike and np.array_equal(commands_of(piece, env, config)[1], default_commands):
+            unchanged.append(name)
+    assert unchanged == []
 
 
 def test_forearm_offsets_shift_the_commands_and_the_predicted_forearm():
@@ -254,31 +389,18 @@ def test_the_search_predicts_its_windows_exactly_and_plays_a_leap_better_than_th
         assert chosen >= planned
         # what the copy of the scene predicted is what the played scene then did
         window = slice(start, start + 5)
-        played = precision_recall_f1(searched.goal_keys[window], searched.key_activation[window])[
-            2
-        ]
-        assert played == chosen, (start, played, chosen)
+        played = precision_recall_f1(searched.goal_keys[window], searched.key_activation[window])
+        assert played[2] == chosen, (start, played, chosen)
     assert any(chosen > planned for _, planned, chosen in search.scores)
-    assert (
-        precision_recall_f1(searched.goal_keys, searched.key_activation)[2]
-        > precision_recall_f1(plain.goal_keys, plain.key_activation)[2]
-    )
+    assert searched.key_scores[2] > plain.key_scores[2]
     assert search.offsets[15:20].any() and not search.offsets[20:].any()
 
 
 def test_search_config_values_are_checked():
-    for values in ({"window": 0}, {"samples": 0}, {"iterations": 0}, {"extra": -1}):
+    for values in (
+        {"window": 0}, {"samples": 0}, {"iterations": 0}, {"extra": -1}, {"min_spread": -0.1},
+        {"elite_fraction": 0.0}, {"elite_fraction": 1.5},
+    ):  # fmt: skip
         with pytest.raises(ExpertError):
             SearchConfig(**values)
 
-
-def test_the_expert_modules_import_without_rclpy(subprocess_env):
-    code = (
-        "import sys, piano_policy.expert, piano_policy.ik, piano_policy.forearm\n"
-        "import piano_policy.forearm_search\n"
-        "print(any(m.split('.')[0] == 'rclpy' for m in sys.modules))\n"
-    )
-    result = subprocess.run(
-        [sys.executable, "-c", code], env=subprocess_env, capture_output=True, text=True
-    )
-    assert result.stdout == "False\n" and result.stderr == "", result.stderr

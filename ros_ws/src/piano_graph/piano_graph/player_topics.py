@@ -4,7 +4,7 @@ can stand in for the other."""
 from sensor_msgs.msg import JointState
 
 from piano_interfaces.msg import GoalWindow, HandCommand, KeyboardState
-from piano_score import ros_graph
+from piano_graph import ros_graph
 
 
 def create_player_endpoints(node, on_joints, on_keyboard, on_goal):

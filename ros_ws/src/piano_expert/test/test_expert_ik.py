@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from piano_policy.ik import NUM_TIPS, HandIK, IKConfig, IKError
+from piano_expert.ik import NUM_TIPS, HandIK, IKConfig, IKError
 from piano_sim.physics import PianoPhysics
 
 MM = 1e-3

@@ -1,7 +1,7 @@
 """The graph's streams: their names under the graph's namespace and their message types.
 
 Free of rclpy, so that the tools that read bags (offline evaluation, the learner's bag loader,
-films) name the topics exactly as the nodes do (``piano_score.ros_graph``).
+films) name the topics exactly as the nodes do (``piano_graph.ros_graph``).
 """
 
 NAMESPACE = "piano"

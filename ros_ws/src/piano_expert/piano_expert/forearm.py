@@ -13,9 +13,6 @@ import numpy as np
 
 from piano_sim.hands import FOREARM_TX, FOREARM_TY
 
-# Weight of a command's own distance to the reference, against the tracking error.
-_COMMAND_REGULARISER = 0.1
-
 
 @dataclass(frozen=True)
 class ForearmDynamics:
@@ -67,13 +64,18 @@ class ForearmDynamics:
         return positions
 
     def plan(
-        self, reference: np.ndarray, horizon: int, lower: np.ndarray, upper: np.ndarray
+        self,
+        reference: np.ndarray,
+        horizon: int,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        regulariser: float,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Commands that make the slides follow ``reference`` closely, from rest at zero.
 
         Each step's command, held over the next ``horizon`` steps of the prediction, minimises
-        the squared distance to the reference over them (plus a little of its own distance to
-        the reference at the horizon): the slides start early and are driven past the target
+        the squared distance to the reference over them (plus ``regulariser`` times its own
+        squared distance to the reference at the horizon): the slides start early and are driven past the target
         to get there fast.
 
         Args:
@@ -81,6 +83,8 @@ class ForearmDynamics:
             horizon: steps looked ahead (at least 1 is used).
             lower: (2,) lowest commands.
             upper: (2,) highest commands.
+            regulariser: weight of a command's own distance to the reference, against the
+                tracking error.
 
         Returns:
             The commands (S, 2), and the positions (S + 1, 2) at the start of each step.
@@ -106,12 +110,12 @@ class ForearmDynamics:
         commands = np.zeros((num_steps, 2))
         positions = np.zeros((num_steps + 1, 2))
         position, velocity = np.zeros(2), np.zeros(2)
-        denominator = (from_command**2).sum(axis=0) + _COMMAND_REGULARISER
+        denominator = (from_command**2).sum(axis=0) + regulariser
         for step in range(num_steps):
             ahead = padded[step : step + horizon]
             drift = from_state[:, 0] * position + from_state[:, 1] * velocity
             numerator = (from_command * (ahead - drift)).sum(axis=0)
-            numerator += _COMMAND_REGULARISER * padded[step + horizon - 1]
+            numerator += regulariser * padded[step + horizon - 1]
             commands[step] = np.clip(numerator / denominator, lower, upper)
             position, velocity = self.step(position, velocity, commands[step])
             positions[step + 1] = position

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from piano_eval.metrics import precision_recall_f1
-from piano_policy.expert import Expert, ExpertError
+from piano_expert.errors import ExpertError
+from piano_expert.expert import Expert
 from piano_sim.physics import PianoPhysics
 
 
@@ -40,7 +41,11 @@ class SearchConfig:
     iterations: int = 3
     """Rounds per window."""
     spread: float = 0.03
-    """Standard deviation of the first round's offsets."""
+    """Standard deviation (m) of the first round's offsets."""
+    elite_fraction: float = 0.25
+    """Share of a round's best candidates (at least two) the next round is drawn around."""
+    min_spread: float = 0.003
+    """Least standard deviation (m) of the next round's offsets, so that it keeps exploring."""
     seed: int = 0
     """Seeds the candidates' generator: the same seed plays the same episode."""
 
@@ -49,14 +54,12 @@ class SearchConfig:
         for name in ("window", "samples", "iterations"):
             if getattr(self, name) < 1:
                 raise ExpertError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.extra < 0 or self.spread < 0:
-            raise ExpertError(f"extra and spread must be >= 0, got {self.extra}, {self.spread}")
+        for name in ("extra", "spread", "min_spread"):
+            if getattr(self, name) < 0:
+                raise ExpertError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 < self.elite_fraction <= 1:
+            raise ExpertError(f"elite_fraction must be in (0, 1], got {self.elite_fraction}")
 
-
-# The elite of a round: the best quarter of its candidates, at least two.
-_ELITE_FRACTION = 0.25
-# Least spread of the next round, so that it keeps exploring.
-_MIN_SPREAD = 0.003
 
 
 class ForearmSearch:
@@ -113,7 +116,7 @@ class ForearmSearch:
         planned = self._score(snapshot, start, scored_end, np.zeros((width, 2)))
         best, best_offsets = planned, np.zeros((width, 2))
         mean, spread = np.zeros((width, 2)), np.full((width, 2), config.spread)
-        elite = max(2, round(_ELITE_FRACTION * config.samples))
+        elite = max(2, round(config.elite_fraction * config.samples))
         for _ in range(config.iterations if planned < 1.0 else 0):  # nothing beats a full score
             candidates = mean + spread * self._rng.standard_normal((config.samples, width, 2))
             scores = np.array(
@@ -123,7 +126,7 @@ class ForearmSearch:
             if scores[order[0]] > best:
                 best, best_offsets = scores[order[0]], candidates[order[0]]
             chosen = candidates[order[:elite]]
-            mean, spread = chosen.mean(axis=0), chosen.std(axis=0) + _MIN_SPREAD
+            mean, spread = chosen.mean(axis=0), chosen.std(axis=0) + config.min_spread
         self.offsets[start:end] = best_offsets
         self.expert.shift_forearms(self.offsets)
         self.scores.append((start, planned, best))

@@ -1,0 +1,30 @@
+"""The expert's demonstration recorder: a performance through the graph, a bag to learn from."""
+
+import json
+
+from mcap.reader import make_reader
+
+
+def test_a_demonstration_is_a_bag_of_the_experts_performance(graph, tmp_path, twinkle_opening):
+    piece, steps = twinkle_opening
+    out = tmp_path / "demo"
+    result = graph.run(
+        "ros2", "run", "piano_expert", "demonstrate", "--piece", piece, "--out", out, timeout=300
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["steps"] == steps and report["key_f1"] > 0.5, report
+    assert f"key F1 {report['key_f1']:.3f}" in result.stdout
+    [mcap_file] = (out / "bag").glob("*.mcap")
+    with open(mcap_file, "rb") as stream:
+        commands = [
+            message
+            for _schema, channel, message in make_reader(stream).iter_messages()
+            if channel.topic == "/piano/command"
+        ]
+    assert len(commands) == steps  # one command answered per step
+
+    again = graph.run(
+        "ros2", "run", "piano_expert", "demonstrate", "--piece", piece, "--out", out, timeout=60
+    )
+    assert again.returncode == 2 and "exists already" in again.stdout
