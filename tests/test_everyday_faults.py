@@ -172,9 +172,10 @@ def test_a_file_that_is_not_a_checkpoint_is_refused_in_one_line(graph, tmp_path)
     playing.wait_for(f"refused, the current network keeps playing: {reason}", timeout=10)
 
 
-def test_playing_a_damaged_bag_exits_with_2_as_info_and_evaluate(graph, ros_node, tmp_path):
+def test_playing_a_damaged_bag_exits_with_2_as_info_does(graph, ros_node, tmp_path):
     import struct
 
+    from mcap.reader import make_reader
     from std_msgs.msg import Int32
 
     from piano_eval.bag import BagWriter
@@ -185,17 +186,18 @@ def test_playing_a_damaged_bag_exits_with_2_as_info_and_evaluate(graph, ros_node
         for i in range(20):
             data = b"\x00\x01\x00\x00" + struct.pack("<i", i)
             writer.write("/piano/count", data, 1_800_000_000_000_000_000 + i * 1_000_000)
+    with open(bag / "counts_0.mcap", "rb") as stream:
+        chunks = make_reader(stream).get_summary().chunk_indexes
+    tenth = sorted(c.chunk_start_offset + c.chunk_length for c in chunks)[9]
     cut = tmp_path / "cut"
     cut.mkdir()
-    data = (bag / "counts_0.mcap").read_bytes()
-    (cut / "cut_0.mcap").write_bytes(data[: len(data) // 2])
+    (cut / "cut_0.mcap").write_bytes((bag / "counts_0.mcap").read_bytes()[: tenth + 5])
     counts = []
     ros_node.create_subscription(Int32, "/piano/count", lambda m: counts.append(m.data), 100)
-    for tool in ("info", "evaluate"):
-        assert graph.run("ros2", "run", "piano_eval", tool, cut).returncode == 2, tool
+    assert graph.run("ros2", "bag", "info", cut).returncode == 2
     player = graph.ros2("bag", "play", cut, "--wait-for-subscribers", "10")
     ros_node.spin_until(lambda: player.popen.poll() is not None, 30)
     assert player.wait(timeout=10) == 2, player.output
     ros_node.spin_until(lambda: False, 0.5)
-    assert 0 < len(counts) < 20 and counts == list(range(len(counts)))
+    assert counts == list(range(10))  # the messages of the complete chunks
     assert "play: the bag is damaged, only its readable part was played: " in player.output

@@ -16,8 +16,8 @@ def play_the_opening(graph, ros_node, tmp_path, expert_parameters=(), sim_parame
 
     Returns the trajectory, the command of each step, and the expert node.
     """
-    from piano_interfaces.msg import EpisodeEvent, HandCommand
     from piano_graph.ros_graph import EPISODE_QOS, STEP_HISTORY_QOS
+    from piano_interfaces.msg import EpisodeEvent, HandCommand
 
     score = load_score("twinkle")
     piece = tmp_path / "opening.mid"
@@ -103,3 +103,25 @@ def test_expert_node_reports_a_score_of_another_piece(graph, ros_node):
                "piece:=c_major_scale_one_hand")  # fmt: skip
     graph.ros2("run", "piano_sim", "sim_node", "--ros-args", "-p", "max_episodes:=1")
     expert_node.wait_for("is not the expert's piece 'twinkle'", timeout=60)
+
+
+def test_expert_node_logs_the_notes_it_skips_and_plans_the_rest(graph, tmp_path):
+    import re
+
+    from piano_score.notes import Note
+
+    # C4 D4 E4, then C4 with F5: wider than the right hand's span, its C4 gets no finger
+    beats = [[60], [62], [64], [60, 77]]
+    notes = [
+        Note(p, 0.5 * (1 + b), 0.5 * (2 + b), 70) for b, chord in enumerate(beats) for p in chord
+    ]
+    piece = tmp_path / "wide.mid"
+    export(type(load_score("twinkle"))(notes=notes, sustain=[], name="wide"), piece)
+    expert_node = graph.ros2("run", "piano_expert", "expert_node", "--ros-args", "-p",
+                             f"piece:={piece}")  # fmt: skip
+    line = expert_node.wait_for(r"expert planned 'wide' \(\d+ steps\): .*", timeout=60).group()
+    assert re.fullmatch(
+        r"expert planned 'wide' \(\d+ steps\): 1 note skipped \(no finger\): key 39 \(C4\) "
+        r"frames \d+-\d+",
+        line,
+    ), line

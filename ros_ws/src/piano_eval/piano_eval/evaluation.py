@@ -1,11 +1,12 @@
 """Scoring performances: goals and keyboard states joined on (episode, step).
 
 Pairing (RoboPianist's): the key activations *after* acting on step k, i.e. the KeyboardState
-of step k + 1, against frame 0 of the GoalWindow of step k. Streams may arrive in any order;
-steps are scored in order as soon as both halves of a pair are there. The live evaluator node
-and the offline evaluation of a bag both feed a :class:`RunEvaluation`, so they give the same
-numbers. The sustain pedal of an episode whose goals never ask for it is not applicable: its
-report has ``sustain_applicable: false`` and no pedal numbers (``null``), and summaries say
+of step k + 1, against frame 0 of the GoalWindow of step k. The two streams may interleave in
+any order (each arrives in order, from its one publisher); steps are scored in order as soon as
+both halves of a pair are there. The live evaluator node and the offline evaluation of a bag
+both feed a :class:`RunEvaluation`, so they give the same numbers. The sustain pedal of an
+episode whose goals never ask for it is not applicable: its report has
+``sustain_applicable: false`` and no pedal numbers (``null``), and summaries say
 "sustain F1 n/a".
 """
 

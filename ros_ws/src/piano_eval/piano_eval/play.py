@@ -129,8 +129,7 @@ class Player:
 def main(argv=None) -> int:
     """Plays a bag once, or until SIGINT / SIGTERM with ``--loop``."""
     argv = ["play", *(sys.argv[1:] if argv is None else argv)]
-    # Options may come before or after the bag, as ros2cli's argparse takes them.
-    args = build_parser().parse_intermixed_args(remove_ros_args(argv)[1:])
+    args = build_parser().parse_args(remove_ros_args(argv)[1:])
     rclpy.init(args=argv)
     node = rclpy.create_node("player", start_parameter_services=False)
     try:

@@ -1,8 +1,10 @@
 """Command-line handling of record and play that needs no running graph."""
 
+import argparse
+
 import pytest
 
-from piano_eval import play, record
+from piano_eval import info_cli, play, record
 
 
 def test_default_selection_is_clock_and_the_piano_namespace():
@@ -38,3 +40,39 @@ def test_play_rejects_a_non_positive_rate(capsys):
     with pytest.raises(SystemExit):
         play.build_parser().parse_args(["bag", "--rate", "0"])
     assert "must be positive" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["-o", "out", "-a"],
+        ["-o", "out", "/piano/goal", "/piano/keyboard"],
+        ["/piano/goal", "-o", "out", "/piano/keyboard"],
+        ["/piano/goal", "/piano/keyboard", "-o", "out"],
+    ],
+)
+def test_record_takes_options_before_between_and_after_the_topics(argv):
+    args = record.parse_args(argv)
+    assert args.output == "out"
+    assert args.topics == [arg for arg in argv if arg.startswith("/")]
+    assert args.all == ("-a" in argv)
+
+
+def test_record_refuses_an_option_after_a_double_dash(capsys):
+    with pytest.raises(SystemExit) as refused:
+        record.parse_args(["--", "-o", "X"])
+    assert refused.value.code == 2
+    assert "options may not follow '--' (got '-o')" in capsys.readouterr().err
+    assert record.parse_args(["/piano/goal", "--", "/piano/keyboard"]).topics == [
+        "/piano/goal",
+        "/piano/keyboard",
+    ]
+
+
+def test_the_bag_commands_give_their_arguments_to_a_parser_of_the_ros2_stand_in():
+    given = {module: argparse.ArgumentParser() for module in (record, play, info_cli)}
+    for module, parser in given.items():
+        assert module.build_parser(parser) is parser
+    assert given[record].parse_intermixed_args(["/piano/goal", "-o", "out"]).output == "out"
+    assert given[play].parse_args(["--rate", "2", "bag"]).rate == 2.0
+    assert given[info_cli].parse_args(["bag"]).bag == "bag"

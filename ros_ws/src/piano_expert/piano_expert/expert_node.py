@@ -17,14 +17,14 @@ plan for the rest of the episode.
 import numpy as np
 from rclpy.node import Node
 
-from piano_interfaces.msg import HandCommand
 from piano_expert.errors import ExpertError
 from piano_expert.expert import Expert
 from piano_expert.forearm_search import ForearmSearch, SearchConfig
 from piano_expert.planning import describe_skipped
-from piano_policy.graph_state import RecentArrivals, stamp_ns
-from piano_graph.player_topics import create_player_endpoints
 from piano_graph import goal_message, ros_graph
+from piano_graph.player_topics import create_player_endpoints
+from piano_interfaces.msg import HandCommand
+from piano_policy.graph_state import RecentArrivals, stamp_ns
 from piano_score.config import ScoreConfig, load_trajectory
 from piano_score.music import ScoreError
 from piano_sim.errors import PianoSimError

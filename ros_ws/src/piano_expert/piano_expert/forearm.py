@@ -75,8 +75,8 @@ class ForearmDynamics:
 
         Each step's command, held over the next ``horizon`` steps of the prediction, minimises
         the squared distance to the reference over them (plus ``regulariser`` times its own
-        squared distance to the reference at the horizon): the slides start early and are driven past the target
-        to get there fast.
+        squared distance to the reference at the horizon): the slides start early and are
+        driven past the target to get there fast.
 
         Args:
             reference: (S, 2) where the slides should be at the end of each step.

@@ -61,7 +61,6 @@ class SearchConfig:
             raise ExpertError(f"elite_fraction must be in (0, 1], got {self.elite_fraction}")
 
 
-
 class ForearmSearch:
     """Plays like ``Expert.act``, its forearm commands searched window by window.
 

@@ -226,7 +226,9 @@ def target_boxes(
     x_ranges = np.array(
         [[press_x_range(b, t, config) for t in (False, True)] for b in (False, True)]
     )
-    x_box = np.where(has_key[..., None], x_ranges[black, thumb], np.array(config.rest_x_range)[thumb])
+    x_box = np.where(
+        has_key[..., None], x_ranges[black, thumb], np.array(config.rest_x_range)[thumb]
+    )
     y = np.where(has_key, KEY_POSITIONS[some_key, 1], rest_y)
     y_slack = np.where(has_key, config.key_y_slack, np.array(config.rest_y_slack)[thumb])
     pressed = KEY_TOP[some_key] - np.where(thumb, config.thumb_press_depth, config.press_depth)
@@ -326,9 +328,7 @@ def plan_piece(
     )
 
 
-def shift_forearms(
-    plan: Plan, offsets: np.ndarray, dynamics: Sequence[ForearmDynamics]
-) -> Plan:
+def shift_forearms(plan: Plan, offsets: np.ndarray, dynamics: Sequence[ForearmDynamics]) -> Plan:
     """``plan`` with ``offsets`` (T + 1, 2), in m, added to the two hands' forearm_tx commands
     and the forearms predicted under them; the fingertip targets stay.
 

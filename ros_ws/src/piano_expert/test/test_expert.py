@@ -1,9 +1,6 @@
 """The scripted expert: its plan of presses, what it plays in the real environment, and its
 forearm search."""
 
-import subprocess
-import sys
-
 import mido
 import numpy as np
 import pytest
@@ -219,7 +216,10 @@ def write_midi_with_mido(path):
     than the right hand's span, a rest, E4."""
     midi = mido.MidiFile(type=1, ticks_per_beat=480)
     tempo = mido.MidiTrack(
-        [mido.MetaMessage("set_tempo", tempo=mido.bpm2tempo(120)), mido.MetaMessage("end_of_track")]
+        [
+            mido.MetaMessage("set_tempo", tempo=mido.bpm2tempo(120)),
+            mido.MetaMessage("end_of_track"),
+        ]
     )
     events = []  # (tick, velocity, pitch): note-offs sort before note-ons of the same tick
     for beat, pitches in enumerate([[], [60], [62], [64], [], [60, 77], [], [64]]):
@@ -403,4 +403,3 @@ def test_search_config_values_are_checked():
     ):  # fmt: skip
         with pytest.raises(ExpertError):
             SearchConfig(**values)
-

@@ -3,9 +3,9 @@
 The sim publishes KeyboardState (episode, step) and JointState with the same header stamp; the
 score publishes GoalWindow (episode, step); the previous step's RewardTerms complete the
 observation when it includes the previous action and reward. A step is ready when all its parts
-are there; parts arrive in any order. A sim started again (a new process) begins again at
-episode 0, step 0, stamp 0: what the old one left unanswered is forgotten, never joined with the
-new one's states. No rclpy here: messages are read by attribute.
+are there; parts arrive in any order. Parts that never complete a step are forgotten oldest
+first, by arrival: a sim started again begins again at episode 0, step 0, stamp 0, below what
+the old one left. No rclpy here: messages are read by attribute.
 """
 
 from dataclasses import dataclass
@@ -92,16 +92,12 @@ class ObservationJoiner:
         self._steps = RecentArrivals(KEPT_PARTS)
         self._joints_by_stamp = RecentArrivals(KEPT_PARTS)
         self._rewards = RecentArrivals(KEPT_PARTS)
-        self._latest_state = None  # (episode, step) of the latest KeyboardState
         self.last_command = {}  # episode -> the command of its last answered step
 
     def add_keyboard(self, msg):
-        key, stamp = (msg.episode, msg.step), stamp_ns(msg.header.stamp)
-        if self._latest_state is not None and key < self._latest_state:
-            self._forget_the_old_sim(stamp)
-        self._latest_state = key
+        key = (msg.episode, msg.step)
         self._step(key).keyboard = msg
-        joints = self._joints_by_stamp.pop(stamp)
+        joints = self._joints_by_stamp.pop(stamp_ns(msg.header.stamp))
         if joints is not None:
             self._step(key).joints = joints
 
@@ -159,14 +155,3 @@ class ObservationJoiner:
     def _step(self, key) -> StepState:
         state = self._steps.get(key)
         return state if state is not None else self._steps.put(key, StepState())
-
-    def _forget_the_old_sim(self, stamp):
-        # A state before the latest one comes from a new sim: the old one's parts must not
-        # complete its steps. The joints of this state may have come just before it.
-        joints = self._joints_by_stamp.pop(stamp)
-        self._steps.clear()
-        self._joints_by_stamp.clear()
-        self._rewards.clear()
-        self.last_command.clear()
-        if joints is not None:
-            self._joints_by_stamp.put(stamp, joints)

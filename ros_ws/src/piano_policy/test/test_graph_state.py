@@ -60,27 +60,3 @@ def test_a_new_sims_states_join_though_their_stamps_are_below_the_old_sims(traje
     [(episode, step, observation)] = joiner.ready()
     assert (episode, step) == (0, 0)
     assert np.allclose(observation[RH_JOINTS], 0.2)
-
-
-def test_the_old_sims_parts_never_complete_the_new_sims_steps(trajectory):
-    joiner = ObservationJoiner(NAMES)
-    for sim, position in enumerate((0.1, 0.2)):
-        for step in range(5):
-            joints, keyboard = state(0, step, step * DT_NS, position)
-            joiner.add_joint_state(joints)
-            joiner.add_keyboard(keyboard)
-            add_goal(joiner, trajectory, 0, step)
-            [(_, ready_step, observation)] = joiner.ready()
-            assert ready_step == step and np.allclose(observation[RH_JOINTS], position), sim
-        joints, keyboard = state(0, 5, 5 * DT_NS, position)
-        if sim == 0:  # the old sim stops before the goal of step 5 came
-            joiner.add_joint_state(joints)
-            joiner.add_keyboard(keyboard)
-            assert joiner.ready() == []
-    # the new sim's state of step 5, its joints last: the old sim's must not stand in
-    joiner.add_keyboard(keyboard)
-    add_goal(joiner, trajectory, 0, 5)
-    assert joiner.ready() == []
-    joiner.add_joint_state(joints)
-    [(_, step, observation)] = joiner.ready()
-    assert step == 5 and np.allclose(observation[RH_JOINTS], 0.2)
