@@ -81,10 +81,14 @@ class CanonicalEnv(gymnasium.Wrapper):
         return self._flat(observation), info
 
     def step(self, action):
+        # The piano env takes the canonical action itself and converts it with
+        # piano_sim.actions.canonical_to_actuator, the policy node's conversion too.
         action = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
         if self._scale is not None:
+            from piano_sim.actions import canonical_to_actuator
+
             low, high = self._scale
-            action = (low + (action + 1.0) * 0.5 * (high - low)).astype(low.dtype)
+            action = canonical_to_actuator(action, np.stack([low, high], axis=1)).astype(low.dtype)
         observation, reward, terminated, truncated, info = self.env.step(action)
         return self._flat(observation), float(reward), terminated, truncated, info
 

@@ -167,6 +167,9 @@ class PolicyNode(Node):
 
     def answer(self):
         for episode, step, observation in self.joiner.ready():
+            if "fingering" not in dict(self.policy.layout.parts):
+                # a policy of an unfingered piece: RoboPianist's observation has no fingering
+                observation.pop("fingering", None)
             flat = flatten_observation(observation)
             deterministic = self.get_parameter("deterministic").value
             action = self.policy.act(

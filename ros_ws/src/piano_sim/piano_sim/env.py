@@ -15,7 +15,7 @@ from piano_sim.errors import ConfigError
 from piano_sim.observation import flatten_observation, observation_space
 from piano_sim.physics import PianoPhysics
 from piano_sim.scene import SceneConfig, config_from_options
-from piano_sim.task import REWARD_TERMS, PianoTask, TaskConfig
+from piano_sim.task import PianoTask, TaskConfig
 
 
 class PianoEnv(gymnasium.Env):
@@ -46,6 +46,7 @@ class PianoEnv(gymnasium.Env):
             task_config.n_steps_lookahead,
             self.physics.joints_per_hand,
             ctrl_range if task_config.action_reward_observation else None,
+            fingering=self.task.observes_fingering,
         )
         self.action_space = spaces.Box(-1.0, 1.0, (len(ctrl_range),), np.float32, seed=seed)
         if seed is not None:
@@ -57,7 +58,7 @@ class PianoEnv(gymnasium.Env):
         super().reset(seed=seed)
         self.task.reset(self.np_random)
         self._goal = self.task.goal()
-        info = self._info(dict.fromkeys(REWARD_TERMS, 0.0))
+        info = self._info(dict.fromkeys(self.task.reward_term_names, 0.0))
         return self.task.observation(self._goal), info
 
     def step(self, action: np.ndarray):
@@ -71,8 +72,8 @@ class PianoEnv(gymnasium.Env):
 
     def step_command(self, command: np.ndarray):
         """``step`` with the command in actuator units, applied as given (as the graph's
-        simulator applies a HandCommand); the canonical action's round trip would move it in
-        its last bits."""
+        simulator applies a HandCommand, and RoboPianist its action); the canonical action's
+        round trip would move it in its last bits."""
         if self._goal is None:
             raise ConfigError("call reset() before step()")
         scored = self._goal

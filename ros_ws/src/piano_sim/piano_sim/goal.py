@@ -87,7 +87,11 @@ def has_fingering(trajectory: NoteTrajectory) -> bool:
 
 
 class GoalSequence:
-    """The goals of a trajectory for steps 0..T (step T, after the last, sees only zeros)."""
+    """The goals of a trajectory for steps 0..T.
+
+    Step T, after the last, repeats step T-1's goal, as RoboPianist keeps its goal (and
+    fingering) of frame T-1 for the episode's last observation.
+    """
 
     def __init__(
         self, trajectory: NoteTrajectory, n_steps_lookahead: int, use_fingering: bool = True
@@ -125,6 +129,7 @@ class GoalSequence:
         """The goal of control step ``step`` (0..T)."""
         if not 0 <= step <= self.num_steps:
             raise ConfigError(f"step {step} outside the piece's 0..{self.num_steps}")
+        step = min(step, max(self.num_steps - 1, 0))
         return Goal(
             window=self._frames[step : step + self.n_steps_lookahead + 1],
             fingering=self._fingering[step],

@@ -1,7 +1,7 @@
 """The observation: one builder shared by the env and the policy node, and its flat layout.
 
 Keys and sizes follow RoboPianist (for L = 10 and the full action space, 1130 values; 1176 with
-the previous action and reward). The flat vector concatenates the keys in sorted order: action,
+the previous action and reward; without fingering, as for a piece that has none, 10 fewer). The flat vector concatenates the keys in sorted order: action,
 fingering, goal, lh_shadow_hand/joints_pos, piano/state, piano/sustain_state, reward,
 rh_shadow_hand/joints_pos.
 """
@@ -32,7 +32,7 @@ def _vector(name: str, value, size: int) -> np.ndarray:
 
 def build_observation(
     goal_window: np.ndarray,
-    fingering: np.ndarray,
+    fingering: np.ndarray | None,
     key_state: np.ndarray,
     sustain_state: float,
     rh_joints: np.ndarray,
@@ -44,7 +44,7 @@ def build_observation(
 
     Args:
         goal_window: (L+1, 89) frames t..t+L (88 keys then sustain).
-        fingering: (10,) fingers of frame t.
+        fingering: (10,) fingers of frame t; None for an observation without fingering.
         key_state: (88,) normalised key angles in [0, 1].
         sustain_state: the sustain command of the last step (0..1).
         rh_joints: right-hand joint positions in ``PianoPhysics.joint_names`` order (26 or 23).
@@ -60,7 +60,8 @@ def build_observation(
     observation = {}
     if previous_action is not None:
         observation[ACTION] = np.array(previous_action, dtype=np.float32).reshape(-1)
-    observation[FINGERING] = _vector(FINGERING, fingering, NUM_FINGERS)
+    if fingering is not None:
+        observation[FINGERING] = _vector(FINGERING, fingering, NUM_FINGERS)
     observation[GOAL] = _vector(GOAL, window, window.size)
     observation[LH_JOINTS] = np.array(lh_joints, dtype=np.float32).reshape(-1)
     observation[KEY_STATE] = _vector(KEY_STATE, key_state, NUM_KEYS)
@@ -77,7 +78,10 @@ def flatten_observation(observation: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def observation_space(
-    n_steps_lookahead: int, joints_per_hand: int, action_range: np.ndarray | None = None
+    n_steps_lookahead: int,
+    joints_per_hand: int,
+    action_range: np.ndarray | None = None,
+    fingering: bool = True,
 ) -> spaces.Dict:
     """The Dict space of ``build_observation``'s output.
 
@@ -86,6 +90,7 @@ def observation_space(
         joints_per_hand: 26, or 23 with the reduced action space.
         action_range: (A, 2) actuator ranges when the observation includes the previous action
             and reward; None otherwise.
+        fingering: whether the observation has the fingering part.
     """
 
     def unit(size: int) -> spaces.Box:
@@ -102,6 +107,8 @@ def observation_space(
         SUSTAIN_STATE: unit(1),
         RH_JOINTS: unbounded(joints_per_hand),
     }
+    if not fingering:
+        del parts[FINGERING]
     if action_range is not None:
         low, high = np.asarray(action_range, dtype=np.float32).T
         parts[ACTION] = spaces.Box(low, high, dtype=np.float32)

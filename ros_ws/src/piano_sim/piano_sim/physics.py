@@ -1,8 +1,13 @@
 """PianoPhysics: the compiled scene stepped with raw MuJoCo, and its state as numpy arrays.
 
 Index arrays into mjData are computed once, so reading the state after a control step costs a
-few fancy-indexing operations. The sustain pedal is not simulated: it is the last command value,
-down at >= 0.5.
+few fancy-indexing operations. The sustain pedal is not simulated: it is the last command value
+(as given, not clipped), down at >= 0.5.
+
+A control step is RoboPianist's (dm_control's legacy step with the Euler integrator): the
+substeps, then ``mj_step1``, so that positions, site and geom poses, actuator velocities and
+contacts are those of the state after the step when rewards and observations read them
+(straight after ``mj_step`` they are 5 ms stale, from the start of the last substep).
 """
 
 from dataclasses import dataclass
@@ -23,7 +28,6 @@ from piano_sim.hands import (
 from piano_sim.piano import (
     ACTIVATION_THRESHOLD,
     KEY_HALF_SIZE,
-    KEY_MAX_ANGLE,
     key_geom_name,
     key_joint_name,
 )
@@ -38,7 +42,6 @@ KEY_TARGET_OFFSET = np.stack(
     [0.35 * KEY_HALF_SIZE[:, 0], np.zeros(NUM_KEYS), 0.5 * KEY_HALF_SIZE[:, 2]], axis=1
 )
 
-_INVERSE_KEY_MAX_ANGLE = 1.0 / KEY_MAX_ANGLE
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
@@ -51,6 +54,9 @@ class PhysicsSnapshot:
     integration_state: np.ndarray
     hand_offset: float
     sustain_state: float
+    forearm_y: tuple[float, ...] | None = None
+    """The forearm bodies' y (right, left), exact where offsets accumulated; None: rest +
+    hand_offset."""
 
 
 def _strip_namespace(name: str) -> str:
@@ -111,10 +117,11 @@ class PianoPhysics:
         self.data = mujoco.MjData(self.model)
         model = self.model
 
-        self._key_qpos = np.array(
-            [model.jnt_qposadr[model.joint(PIANO_NAMESPACE + key_joint_name(k)).id]
-             for k in range(NUM_KEYS)]
-        )  # fmt: skip
+        key_joints = [model.joint(PIANO_NAMESPACE + key_joint_name(k)).id for k in range(NUM_KEYS)]
+        self._key_qpos = model.jnt_qposadr[key_joints]
+        # The compiled limits (what RoboPianist normalises by), not the Python constants.
+        self.key_max_angle = model.jnt_range[key_joints, 1].copy()
+        self.key_max_angle.flags.writeable = False
         self.key_geom_ids = np.array(
             [model.geom(PIANO_NAMESPACE + key_geom_name(k)).id for k in range(NUM_KEYS)]
         )
@@ -149,28 +156,46 @@ class PianoPhysics:
             self._forearm_label[model.geom_bodyid == body] = label
 
         self.sustain_state = 0.0
+        self.hand_offset = 0.0
         self.reset()
 
-    def reset(self, hand_offset: float = 0.0) -> None:
-        """Back to the initial state, with both forearms shifted by ``hand_offset`` m in y."""
+    def reset(self, hand_offset: float = 0.0, accumulate: bool = False) -> None:
+        """Back to the initial state, with both forearms shifted by ``hand_offset`` m in y.
+
+        Args:
+            hand_offset: the shift from the forearms' rest places.
+            accumulate: shift from where the forearms are now instead (RoboPianist 1.0.10's
+                ``shift_pose`` on a model kept across resets: offsets add up).
+        """
         mujoco.mj_resetData(self.model, self.data)
-        self._place_forearms(hand_offset)
+        if accumulate:
+            self.model.body_pos[self._forearm_bodies, 1] += hand_offset
+            self.hand_offset += hand_offset
+        else:
+            self._place_forearms(hand_offset)
         self.sustain_state = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._read_keys()
 
     def step(self, command: np.ndarray) -> None:
         """Holds ``command`` (actuator units, ``actuator_names`` order) for one control step."""
-        self.data.ctrl[:] = command[:-1]
+        self.data.ctrl[:] = command[:-1]  # MuJoCo clamps each control to its ctrlrange
         self.sustain_state = float(command[-1])
-        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        # dm_control's legacy step: mjData already holds mj_step1's (or mj_forward's) results for
+        # the current state, so the first substep only finishes with mj_step2, and mj_step1 after
+        # the last brings mjData up to date with the new state, at the cost of plain mj_steps.
+        mujoco.mj_step2(self.model, self.data)
+        if self.n_substeps > 1:
+            mujoco.mj_step(self.model, self.data, nstep=self.n_substeps - 1)
+        mujoco.mj_step1(self.model, self.data)
         self._read_keys()
 
     def snapshot(self) -> PhysicsSnapshot:
         """The current state, for ``restore`` on this or another instance of the same scene."""
         state = np.empty(mujoco.mj_stateSize(self.model, _STATE_SPEC))
         mujoco.mj_getState(self.model, self.data, state, _STATE_SPEC)
-        return PhysicsSnapshot(state, self.hand_offset, self.sustain_state)
+        forearm_y = tuple(float(y) for y in self.model.body_pos[self._forearm_bodies, 1])
+        return PhysicsSnapshot(state, self.hand_offset, self.sustain_state, forearm_y)
 
     def restore(self, snapshot: PhysicsSnapshot) -> None:
         """Returns to ``snapshot``: the following steps are those that followed it, bit for bit.
@@ -184,6 +209,8 @@ class PianoPhysics:
                 f"snapshot has {snapshot.integration_state.shape} state values, this scene {size}"
             )
         self._place_forearms(snapshot.hand_offset)
+        if snapshot.forearm_y is not None:
+            self.model.body_pos[self._forearm_bodies, 1] = snapshot.forearm_y
         mujoco.mj_setState(self.model, self.data, snapshot.integration_state, _STATE_SPEC)
         self.sustain_state = snapshot.sustain_state
         mujoco.mj_forward(self.model, self.data)
@@ -204,14 +231,15 @@ class PianoPhysics:
                 f"got {np.shape(joint_positions)} and {np.shape(key_state)}"
             )
         self.data.qpos[self._joint_qpos] = joint_positions
-        self.data.qpos[self._key_qpos] = np.asarray(key_state) * KEY_MAX_ANGLE
+        self.data.qpos[self._key_qpos] = np.asarray(key_state) * self.key_max_angle
         mujoco.mj_forward(self.model, self.data)
         self._read_keys()
 
     def _read_keys(self) -> None:
-        angles = np.minimum(np.maximum(self.data.qpos[self._key_qpos], 0.0), KEY_MAX_ANGLE)
-        self.key_state = angles * _INVERSE_KEY_MAX_ANGLE
-        self.key_activation = KEY_MAX_ANGLE - angles <= ACTIVATION_THRESHOLD
+        max_angle = self.key_max_angle
+        angles = np.minimum(np.maximum(self.data.qpos[self._key_qpos], 0.0), max_angle)
+        self.key_state = angles / max_angle
+        self.key_activation = max_angle - angles <= ACTIVATION_THRESHOLD
 
     @property
     def time(self) -> float:

@@ -34,8 +34,9 @@ WHITE_KEY_PITCH = WHITE_KEY_WIDTH + KEY_SPACING
 
 WHITE_KEY_MAX_ANGLE = math.atan(WHITE_KEY_TRAVEL / WHITE_KEY_LENGTH)
 BLACK_KEY_MAX_ANGLE = math.atan(BLACK_KEY_TRAVEL / BLACK_KEY_LENGTH)
-# A key counts as pressed within this angle of full travel.
-ACTIVATION_THRESHOLD = math.radians(0.5)
+# A key counts as pressed within this angle of full travel: RoboPianist's literal 0.5 degrees
+# (3.7e-9 rad above math.radians(0.5)).
+ACTIVATION_THRESHOLD = 0.00872665
 
 KEY_STIFFNESS = 2.0
 KEY_SPRINGREF = math.radians(-1.0)
@@ -46,7 +47,7 @@ WHITE_KEY_RGBA = (0.9, 0.9, 0.9, 1.0)
 BLACK_KEY_RGBA = (0.1, 0.1, 0.1, 1.0)
 BASE_RGBA = (0.15, 0.15, 0.15, 1.0)
 BASE_HALF_SIZE = (0.05, PIANO_LENGTH / 2, 0.02)
-BASE_POS = (-WHITE_KEY_LENGTH / 2 - BASE_HALF_SIZE[0] - 0.002, 0.0, 0.02)
+BASE_POS = (-WHITE_KEY_LENGTH / 2 - BASE_HALF_SIZE[0] - 0.002, 0.0, BASE_HALF_SIZE[2])
 
 # Pitch classes, counted from A (key 0), that are black keys.
 _BLACK_PITCH_CLASSES = (1, 4, 6, 9, 11)
@@ -62,16 +63,35 @@ KEY_HALF_SIZE = np.where(
 )
 
 
+def _black_key_y(white_left: int) -> float:
+    """y of a black key whose left neighbour is white key ``white_left`` (of 0..51).
+
+    The sum is formed in RoboPianist's order (its group's first white key, then the key's place
+    in its group of two or three), so that positions agree to the last bit; a black key at
+    ``(white_left + 1) * pitch`` is up to 1e-16 m away.
+    """
+    group_start = white_left
+    while group_start > 0 and (group_start - 2) % 7 not in (0, 3):  # twins at 2 + 7n, triplets 5 + 7n
+        group_start -= 1
+    place = white_left - group_start
+    return -PIANO_LENGTH * 0.5 + (place + 1) * WHITE_KEY_PITCH + group_start * WHITE_KEY_PITCH
+
+
 def _key_positions() -> np.ndarray:
     """(88, 3) key body positions (the centre of each key's box at rest)."""
     positions = np.zeros((NUM_KEYS, 3))
     white_index = np.cumsum(~IS_BLACK_KEY) - 1  # of each key, or of the white key left of it
-    white_y = -PIANO_LENGTH / 2 + WHITE_KEY_WIDTH / 2 + white_index * WHITE_KEY_PITCH
-    black_y = -PIANO_LENGTH / 2 + (white_index + 1) * WHITE_KEY_PITCH
-    positions[:, 1] = np.where(IS_BLACK_KEY, black_y, white_y)
+    for key in range(NUM_KEYS):
+        if IS_BLACK_KEY[key]:
+            positions[key, 1] = _black_key_y(int(white_index[key]))
+        else:
+            positions[key, 1] = (
+                -PIANO_LENGTH * 0.5 + WHITE_KEY_WIDTH * 0.5 + white_index[key] * WHITE_KEY_PITCH
+            )
     # RoboPianist places the lone low black key (A#0) by its own rule.
     positions[1, 1] = WHITE_KEY_WIDTH + 0.5 * (-PIANO_LENGTH + KEY_SPACING)
-    positions[:, 0] = np.where(IS_BLACK_KEY, (BLACK_KEY_LENGTH - WHITE_KEY_LENGTH) / 2, 0.0)
+    black_x = -WHITE_KEY_LENGTH / 2 + BLACK_KEY_LENGTH / 2
+    positions[:, 0] = np.where(IS_BLACK_KEY, black_x, 0.0)
     positions[:, 2] = np.where(
         IS_BLACK_KEY,
         WHITE_KEY_HEIGHT + BLACK_KEY_RISE - BLACK_KEY_HEIGHT / 2,
@@ -120,7 +140,11 @@ def build_piano(contact_solref_timeconst: float) -> "mjcf.RootElement":
         damping=KEY_DAMPING,
         armature=KEY_ARMATURE,
     )
-    root.worldbody.add("geom", name="base", pos=BASE_POS, size=BASE_HALF_SIZE, rgba=BASE_RGBA)
+    # The base is a static body (welded to the world), as RoboPianist's: a geom straight in the
+    # worldbody compiles to another body and geom order, and the hands' contacts then step
+    # differently in their last bits.
+    base = root.worldbody.add("body", name="base", pos=BASE_POS)
+    base.add("geom", name="base", size=BASE_HALF_SIZE, rgba=BASE_RGBA)
     for key in range(NUM_KEYS):
         black = bool(IS_BLACK_KEY[key])
         half_size = KEY_HALF_SIZE[key]

@@ -2,9 +2,10 @@
 
 Each term is bounded: key press [0, 1], sustain [0, 1], energy <= 0, fingering [0, 1],
 forearm {0, 0.5}; the best step scores 3.5.
-"""
 
-import math
+Each term forms its floating-point operations in the order RoboPianist 1.0.10 (and dm_control's
+``tolerance``) does, so that it gives the same value to the last bit for the same state.
+"""
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -20,21 +21,24 @@ FINGER_CLOSE_ENOUGH = 0.01  # m
 FINGER_MARGIN = 0.1  # m
 ENERGY_PENALTY_COEF = 5e-3
 FOREARM_REWARD = 0.5
-_LOG_VALUE_AT_MARGIN = math.log(VALUE_AT_MARGIN)
+# The gaussian's scale: exp(-0.5 (1 * scale)^2) = VALUE_AT_MARGIN. numpy's log, sqrt and exp
+# throughout, as dm_control's (their SIMD kernels may round otherwise than the math module's).
+_GAUSSIAN_SCALE = np.sqrt(-2 * np.log(VALUE_AT_MARGIN))
 
 
 def tolerance(x, upper: float, margin: float, lower: float = 0.0):
     """1 where ``lower <= x <= upper``, else VALUE_AT_MARGIN ** (d / margin)**2.
 
-    ``d`` is the distance to the nearest bound (dm_control's tolerance, gaussian sigmoid).
-    A float gives a float, an array an array.
+    ``d`` is the distance to the nearest bound (dm_control's tolerance, gaussian sigmoid,
+    computed as exp(-0.5 (d / margin * scale)^2) in its order). A float gives a float, an
+    array an array.
     """
-    if isinstance(x, float):
-        distance = max(lower - x, x - upper, 0.0)
-        return math.exp(_LOG_VALUE_AT_MARGIN * (distance / margin) ** 2)
+    scalar = isinstance(x, float)
     x = np.asarray(x, dtype=np.float64)
-    distance = np.maximum(np.maximum(lower - x, x - upper), 0.0)
-    return np.exp(_LOG_VALUE_AT_MARGIN * np.square(distance / margin))
+    distance = np.where(x < lower, lower - x, x - upper) / margin
+    value = np.exp(-0.5 * (distance * _GAUSSIAN_SCALE) ** 2)
+    value = np.where((lower <= x) & (x <= upper), 1.0, value)
+    return float(value) if scalar else value
 
 
 def key_press_reward(
@@ -63,10 +67,21 @@ def sustain_reward(goal_sustain: bool, sustain_activation: bool) -> float:
 
 
 def energy_reward(
-    actuator_force: np.ndarray, actuator_velocity: np.ndarray, coef: float = ENERGY_PENALTY_COEF
+    actuator_force: np.ndarray,
+    actuator_velocity: np.ndarray,
+    coef: float = ENERGY_PENALTY_COEF,
+    num_hands: int = 2,
 ) -> float:
-    """Minus ``coef`` times the summed mechanical power |force| |velocity| of all actuators."""
-    return -coef * float(np.dot(np.abs(actuator_force), np.abs(actuator_velocity)))
+    """Minus ``coef`` times the summed mechanical power |force| |velocity| of all actuators.
+
+    The actuators are the hands' (right hand first, equal counts); the power is summed per
+    hand, and each hand's sum subtracted in turn, as RoboPianist does.
+    """
+    power = np.abs(actuator_force) * np.abs(actuator_velocity)
+    reward = 0.0
+    for hand_power in np.split(power, num_hands):
+        reward -= coef * float(np.sum(hand_power))
+    return reward
 
 
 def fingering_reward(fingertips: np.ndarray, key_targets: np.ndarray) -> float:
@@ -78,8 +93,11 @@ def fingering_reward(fingertips: np.ndarray, key_targets: np.ndarray) -> float:
     """
     if len(key_targets) == 0:
         return 0.0
-    distances = np.linalg.norm(fingertips - key_targets, axis=1)
-    return float(tolerance(distances, FINGER_CLOSE_ENOUGH, FINGER_MARGIN).mean())
+    # One norm per pair, of the key-minus-fingertip vector, as RoboPianist forms them (the
+    # batched norm sums the squares in another order).
+    distances = np.array([float(np.linalg.norm(target - tip))
+                          for tip, target in zip(fingertips, key_targets)])  # fmt: skip
+    return float(np.mean(tolerance(distances, FINGER_CLOSE_ENOUGH, FINGER_MARGIN)))
 
 
 def ot_fingering_reward(fingertips: np.ndarray, key_targets: np.ndarray) -> float:

@@ -3,6 +3,11 @@
 The task scores step t against the goal the agent saw before acting (frame 0 of goal t), as
 RoboPianist does. Goals come from the task's own trajectory, or from outside (the score node)
 when ``step`` is given one.
+
+By default the task is RoboPianist 1.0.10's: a piece without fingering (or with
+``ignore_fingering``) has no fingering observation and four reward terms (key press, sustain,
+energy, forearm); ``ot_fingering_reward`` adds RP1M's optimal-transport fingering term for
+them. docs/fidelity.md lists every option that departs from RoboPianist 1.0.10.
 """
 
 import math
@@ -18,6 +23,7 @@ from piano_sim.observation import build_observation
 from piano_sim.physics import PianoPhysics
 
 HAND_OFFSET_RANGE = 0.05  # m, half-width of randomize_hand_positions' uniform offset
+# Every term a step may have, in RoboPianist's order; a step has those its options enable.
 REWARD_TERMS = ("key_press", "sustain", "energy", "fingering", "forearm")
 
 
@@ -34,13 +40,23 @@ class TaskConfig:
     initial_buffer_time: float = 0.0
     """Seconds of silence prepended to the piece."""
     randomize_hand_positions: bool = False
-    """Shift both hands along the keyboard by one uniform offset in [-0.05, 0.05] m per episode."""
+    """Shift both hands along the keyboard by one uniform offset in [-0.05, 0.05] m per episode,
+    drawn afresh from the rest places at each reset (the env's generator)."""
+    accumulate_hand_offsets: bool = False
+    """With randomize_hand_positions, RoboPianist 1.0.10's semantics: each reset adds its new
+    offset to the previous ones (its shift_pose acts on a model kept across resets), so the
+    hands drift as a random walk (about 0.3 m after 40 resets)."""
     energy_penalty_coef: float = rewards.ENERGY_PENALTY_COEF
     """Weight of the actuator power penalty."""
     ignore_fingering: bool = False
-    """Treat the piece as unfingered: zero fingering observation, optimal-transport reward."""
+    """Treat the piece as unfingered (RoboPianist's disable_fingering_reward): no fingering
+    observation, no fingering term."""
+    ot_fingering_reward: bool = False
+    """Not in RoboPianist 1.0.10: for a piece without fingering (or with ignore_fingering),
+    score the fingering by RP1M's optimal-transport term (Hungarian matching of fingertips to
+    goal keys; 1 when no key is due) and keep a zero fingering observation (1130 values)."""
     disable_forearm_reward: bool = False
-    """Drop the forearm-collision term (it then reads 0)."""
+    """Drop the forearm-collision term."""
     action_reward_observation: bool = False
     """Add the previous command and reward to the observation."""
 
@@ -126,10 +142,29 @@ class PianoTask:
             if rng is None:
                 raise ConfigError("randomize_hand_positions needs a random generator")
             offset = float(rng.uniform(-HAND_OFFSET_RANGE, HAND_OFFSET_RANGE))
-        self.physics.reset(hand_offset=offset)
+        accumulate = self.config.randomize_hand_positions and self.config.accumulate_hand_offsets
+        self.physics.reset(hand_offset=offset, accumulate=accumulate)
         self.step_index = 0
         self.last_command = np.zeros(len(self.physics.actuator_names))
         self.last_reward = 0.0
+
+    @property
+    def observes_fingering(self) -> bool:
+        """Whether the observation has the fingering part (the piece's fingering is used, or
+        ot_fingering_reward); True for a task without a trajectory."""
+        if self.goals is None or self.config.ot_fingering_reward:
+            return True
+        return self.goals.has_fingering
+
+    @property
+    def reward_term_names(self) -> tuple[str, ...]:
+        """The terms of this task's steps (fingering: as ``observes_fingering``)."""
+        names = ("key_press", "sustain", "energy")
+        if self.observes_fingering:
+            names += ("fingering",)
+        if not self.config.disable_forearm_reward:
+            names += ("forearm",)
+        return names
 
     def goal(self) -> Goal:
         """The goal of the current step, from the task's trajectory."""
@@ -141,9 +176,12 @@ class PianoTask:
         """The observation of the current state with ``goal``."""
         rh_joints, lh_joints = self.physics.hand_joint_positions()
         with_action = self.config.action_reward_observation
+        observes_fingering = goal.key_fingers is not None or self.config.ot_fingering_reward
+        if self.goals is not None:
+            observes_fingering = self.observes_fingering
         return build_observation(
             goal.window,
-            goal.fingering,
+            goal.fingering if observes_fingering else None,
             self.physics.key_state,
             self.physics.sustain_state,
             rh_joints,
@@ -156,16 +194,16 @@ class PianoTask:
         """Applies ``command`` for one control step and scores the result.
 
         Args:
-            command: (A,) actuator units in ``physics.actuator_names`` order (clipped to
-                ``physics.ctrl_range``).
+            command: (A,) actuator units in ``physics.actuator_names`` order, applied as
+                given: MuJoCo clamps the hand controls to their ranges, the sustain value is
+                not clipped (as RoboPianist).
             goal: the goal the agent acted on; the task's own for this step if None.
         """
         goal = goal if goal is not None else self.goal()
-        low, high = self.physics.ctrl_range.T
-        command = np.asarray(command, dtype=np.float64)
-        if command.shape != low.shape:
-            raise ConfigError(f"command must have shape {low.shape}, got {command.shape}")
-        command = np.minimum(np.maximum(command, low), high)
+        command = np.array(command, dtype=np.float64)
+        shape = (len(self.physics.actuator_names),)
+        if command.shape != shape:
+            raise ConfigError(f"command must have shape {shape}, got {command.shape}")
         self.physics.step(command)
         goal_keys = goal.keys
         terms = self.reward_terms(goal)
@@ -183,20 +221,15 @@ class PianoTask:
         )
 
     def reward_terms(self, goal: Goal) -> dict[str, float]:
-        """Each reward term of the current state against ``goal``'s first frame."""
+        """Each reward term of the current state against ``goal``'s first frame, in
+        RoboPianist's order (the total is their sum in this order).
+
+        The fingering term is there when the goal has the piece's fingering, or as the
+        optimal-transport term with ot_fingering_reward; the forearm term unless disabled.
+        """
         physics = self.physics
         goal_keys = goal.keys
-        if goal.key_fingers is not None:
-            keys = np.flatnonzero(goal.key_fingers >= 0)
-            fingertips = physics.fingertip_positions[goal.key_fingers[keys]]
-            fingering = rewards.fingering_reward(fingertips, physics.key_target_positions(keys))
-        else:
-            targets = physics.key_target_positions(np.flatnonzero(goal_keys))
-            fingering = rewards.ot_fingering_reward(physics.fingertip_positions, targets)
-        forearm = 0.0
-        if not self.config.disable_forearm_reward:
-            forearm = rewards.forearm_reward(physics.forearms_touch())
-        return {
+        terms = {
             "key_press": rewards.key_press_reward(
                 goal_keys, physics.key_state, physics.key_activation
             ),
@@ -204,6 +237,18 @@ class PianoTask:
             "energy": rewards.energy_reward(
                 physics.actuator_force, physics.actuator_velocity, self.config.energy_penalty_coef
             ),
-            "fingering": fingering,
-            "forearm": forearm,
         }
+        if goal.key_fingers is not None:
+            # RoboPianist's order: the right hand's keys, then the left hand's, each by key.
+            keys = np.flatnonzero(goal.key_fingers >= 0)
+            keys = np.concatenate([keys[goal.key_fingers[keys] < 5], keys[goal.key_fingers[keys] >= 5]])
+            fingertips = physics.fingertip_positions[goal.key_fingers[keys]]
+            terms["fingering"] = rewards.fingering_reward(
+                fingertips, physics.key_target_positions(keys)
+            )
+        elif self.config.ot_fingering_reward:
+            targets = physics.key_target_positions(np.flatnonzero(goal_keys))
+            terms["fingering"] = rewards.ot_fingering_reward(physics.fingertip_positions, targets)
+        if not self.config.disable_forearm_reward:
+            terms["forearm"] = rewards.forearm_reward(physics.forearms_touch())
+        return terms
