@@ -110,10 +110,15 @@ def run_peer(python: Path, request: dict, workdir: Path) -> dict:
 
 
 def fingers(score) -> list[list[int]]:
-    """[pitch, onset tick, finger] of each fingered note, as the exported file places them."""
+    """[pitch, onset tick, finger] of each fingered note, as the exported file places them.
+
+    The fingers are those of the trajectory the env plays (``Score.trajectory``'s default
+    "annotated" mode: the piece's own, the planner's for notes without one).
+    """
+    resolved = score.with_fingering("annotated").score
     return [
         [note.pitch, round(note.onset * TICKS_PER_SECOND), note.finger]
-        for note in score.notes
+        for note in resolved.notes
         if note.finger >= 0
     ]
 

@@ -13,9 +13,12 @@ Reading:
 
 Writing, the convention this project uses to carry hands and fingers:
     - type 1, 960 ticks per beat at a constant 120 bpm (1920 ticks per second);
-    - track 0 is named after the piece and holds the tempo and the CC64 sustain events;
+    - track 0 is named after the piece and holds the tempo;
     - one track per hand named "right" / "left" (and "unassigned" for notes without a hand), all
       on channel 0;
+    - the CC64 sustain events are on the first of these note tracks (channel 0): readers that
+      gather control changes per instrument (pretty_midi, note_seq and so RoboPianist) drop
+      those of a track without notes; a score without notes keeps them on track 0;
     - the finger of a note is a text meta event "finger:<pitch>:<finger 0..9>" at the tick of its
       note_on, in its track.
     Loading a written file gives back pitches, velocities, hands, fingers and sustain exactly,
@@ -217,16 +220,21 @@ def write_midi(score: Score, path: str | Path) -> None:
         (0, 0, mido.MetaMessage("track_name", name=score.name)),
         (0, 0, mido.MetaMessage("set_tempo", tempo=TEMPO)),
     ]
-    conductor += [
-        (_tick(e.time), 1, mido.Message("control_change", control=SUSTAIN_CC, value=e.value))
+    # Pedal changes sort before the notes of their tick, as on track 0 before.
+    pedal = [
+        (_tick(e.time), -1, mido.Message("control_change", control=SUSTAIN_CC, value=e.value))
         for e in score.sustain
     ]
+    if not score.notes:
+        conductor += pedal
     midi.tracks.append(_delta_track(conductor))
     for hand in (RIGHT, LEFT, None):
         notes = [n for n in score.notes if n.hand == hand]
         if not notes:
             continue
-        events = [(0, 0, mido.MetaMessage("track_name", name=hand or _UNASSIGNED))]
+        events = [(0, -2, mido.MetaMessage("track_name", name=hand or _UNASSIGNED))]
+        events += pedal
+        pedal = []
         for note in notes:
             on, off = _tick(note.onset), _tick(note.offset)
             # At one tick: earlier notes end, then fingers and onsets, then zero-length ends.
