@@ -60,7 +60,10 @@ def test_the_written_file_follows_the_documented_convention(tmp_path):
     assert names == ["tiny", "right", "left", "unassigned"]
     texts = [m.text for t in midi.tracks for m in t if m.type == "text"]
     assert texts == ["finger:60:0", "finger:48:9"]
-    assert [m.value for m in midi.tracks[0] if m.type == "control_change"] == [127]
+    # the pedal is on the first note track, where readers that keep control changes per
+    # instrument (pretty_midi, note_seq, so RoboPianist) find it
+    assert [m.type for m in midi.tracks[0] if m.type == "control_change"] == []
+    assert [m.value for m in midi.tracks[1] if m.type == "control_change"] == [127]
 
 
 def test_exported_debug_piece_keeps_its_trajectory(tmp_path):
@@ -170,3 +173,29 @@ def test_export_to_an_unwritable_place(tmp_path):
     with pytest.raises(ScoreError) as excinfo:
         export(load_score("twinkle"), tmp_path / "missing_dir" / "out.mid")
     one_line_error(excinfo, "out.mid", "cannot write")
+
+
+def test_exported_pedal_sits_on_a_track_with_notes_for_other_readers(tmp_path):
+    """Read back with mido alone: every CC64 is on a track holding notes, channel 0, in time."""
+    score = load_score("nocturne_op9_no2")
+    path = tmp_path / "nocturne.mid"
+    export(score, path)
+    midi = mido.MidiFile(path)
+    pedal = []
+    for track in midi.tracks:
+        has_notes = any(m.type == "note_on" for m in track)
+        now = 0
+        for message in track:
+            now += message.time
+            if message.type == "control_change" and message.control == 64:
+                assert has_notes and message.channel == 0
+                pedal.append((now, message.value))
+    assert len(pedal) == len(score.sustain) > 0
+    assert pedal == [(round(e.time * 1920), e.value) for e in score.sustain]
+
+
+def test_exported_pedal_of_a_score_without_notes_stays_on_track_0(tmp_path):
+    path = tmp_path / "pedal.mid"
+    export(Score((), (SustainEvent(0.5, 127), SustainEvent(1.0, 0)), name="pedal"), path)
+    midi = mido.MidiFile(path)
+    assert [m.value for m in midi.tracks[0] if m.type == "control_change"] == [127, 0]

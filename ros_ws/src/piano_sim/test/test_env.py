@@ -129,15 +129,55 @@ def test_fingering_reward_human_and_optimal_transport(hand_dir, make_trajectory)
     silent_first = make_trajectory(10, notes=[(39, 2, 8)], fingers=[6])
     human = make_env(silent_first, seed=0)
     assert human.reset()[0]["fingering"].sum() == 0  # frame 0 is silent
-    # RoboPianist: with annotations a silent frame scores 0, without them (OT) 1.
+    # RoboPianist: with annotations a silent frame scores 0.
     assert human.step(np.zeros(45))[4]["reward_terms"]["fingering"] == 0.0
-    ignored = make_env(silent_first, seed=0, ignore_fingering=True)
-    ignored.reset()
-    assert ignored.step(np.zeros(45))[4]["reward_terms"]["fingering"] == 1.0
     observation = human.step(np.zeros(45))[0]
     np.testing.assert_array_equal(observation["fingering"], np.eye(10)[6])  # left index
+    # RoboPianist 1.0.10 without fingering: no fingering part (1120 values), four terms.
+    ignored = make_env(silent_first, seed=0, ignore_fingering=True)
+    observation, info = ignored.reset()
+    assert "fingering" not in observation and ignored.flatten(observation).shape == (1120,)
+    assert "fingering" not in ignored.observation_space
+    assert tuple(info["reward_terms"]) == ("key_press", "sustain", "energy", "forearm")
+    observation, reward, *_, info = ignored.step(np.zeros(45))
+    assert tuple(info["reward_terms"]) == ("key_press", "sustain", "energy", "forearm")
+    assert reward == sum(info["reward_terms"].values())
+    # The optimal-transport term (RP1M) is an option: 1 on a silent frame, zero fingering part.
+    ot = make_env(silent_first, seed=0, ignore_fingering=True, ot_fingering_reward=True)
+    assert ot.flatten(ot.reset()[0]).shape == (1130,)
+    assert ot.step(np.zeros(45))[4]["reward_terms"]["fingering"] == 1.0
     for _ in range(8):
-        assert ignored.step(np.zeros(45))[0]["fingering"].sum() == 0
+        assert ot.step(np.zeros(45))[0]["fingering"].sum() == 0
+
+
+def test_unfingered_trajectory_is_robopianist_by_default(hand_dir, make_trajectory):
+    env = make_env(make_trajectory(10, notes=[(39, 2, 8)]), seed=0)
+    observation, _ = env.reset()
+    assert env.flatten(observation).shape == (1120,)
+    assert "fingering" not in env.step(np.zeros(45))[4]["reward_terms"]
+
+
+def test_last_observation_keeps_the_window_of_the_last_frame(hand_dir, make_trajectory):
+    piece = make_trajectory(4, notes=[(39, 0, 2), (43, 3, 4)], sustain=[3], fingers=[1, 2])
+    env = make_env(piece, seed=0, n_steps_lookahead=2)
+    env.reset()
+    for step in range(4):
+        observation, _, _, truncated, _ = env.step(np.zeros(45))
+        assert truncated == (step == 3)
+    # RoboPianist leaves its goal (and fingering) at frame T-1 for the episode's last state.
+    window = observation["goal"].reshape(3, 89)
+    np.testing.assert_array_equal(window[0, :88], piece.keys[3])
+    assert window[0, 88] == 1 and not window[1:].any()
+    np.testing.assert_array_equal(observation["fingering"], np.eye(10)[2])
+
+
+def test_sustain_command_is_not_clipped(hand_dir, melody):
+    env = make_env(melody, seed=0)
+    env.reset()
+    command = canonical_to_actuator(np.zeros(45), env.physics.ctrl_range)
+    command[-1] = 1.5
+    observation = env.step_command(command)[0]
+    assert env.physics.sustain_state == 1.5 and observation["piano/sustain_state"][0] == 1.5
 
 
 def test_randomized_hand_positions(hand_dir, melody):
@@ -150,6 +190,36 @@ def test_randomized_hand_positions(hand_dir, melody):
         assert y[0] == pytest.approx(y[1]) and abs(y[0]) <= 0.05
         offsets.append(y[0])
     assert offsets[0] == offsets[2] != offsets[1]
+
+
+def test_accumulating_hand_offsets_as_robopianist(hand_dir, melody):
+    fresh = make_env(melody, randomize_hand_positions=True)
+    walk = make_env(melody, randomize_hand_positions=True, accumulate_hand_offsets=True)
+    forearm = walk.physics.model.body("rh_shadow_hand/rh_forearm").id
+    rest = walk.physics.model.body_pos[forearm, 1]
+    expected = rest
+    for seed in (1, 2, 3):
+        fresh.reset(seed=seed)
+        walk.reset(seed=seed)
+        # each reset adds its own draw (the fresh env's offset) to the place of the last one
+        expected += fresh.physics.hand_offset
+        assert walk.physics.model.body_pos[forearm, 1] == expected
+    assert walk.physics.hand_offset == pytest.approx(expected - rest, abs=1e-15)
+    snapshot = walk.physics.snapshot()
+    other = make_env(melody).physics
+    other.restore(snapshot)
+    assert other.model.body_pos[forearm, 1] == expected
+
+
+def test_one_conversion_for_float32_and_float64_actions():
+    ranges = ctrl_range()
+    action = np.random.default_rng(3).uniform(-1.2, 1.2, (20, 45)).astype(np.float32)
+    wide = canonical_to_actuator(action.astype(np.float64), ranges)
+    np.testing.assert_array_equal(canonical_to_actuator(action, ranges), wide)
+    low, high = ranges.T
+    np.testing.assert_array_equal(
+        wide, 0.5 * (np.clip(action.astype(np.float64), -1, 1) + 1.0) * (high - low) + low
+    )
 
 
 def test_same_seed_and_actions_give_identical_episodes(hand_dir, melody):

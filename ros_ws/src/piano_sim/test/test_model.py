@@ -179,3 +179,28 @@ def test_primitive_fingertips_replace_the_distal_meshes(hand_dir, physics):
             if model.geom_bodyid[g] == distal and model.geom_contype[g] > 0
         ]  # fmt: skip
         assert [model.geom_type[g] for g in collision] == [geom_type]
+
+
+def test_piano_base_is_a_static_body(physics):
+    model = physics.model
+    base = model.body("piano/base")
+    assert base.weldid[0] == 0 and model.body_jntnum[base.id] == 0  # welded to the world
+    geom = model.geom("piano/base")
+    assert geom.bodyid == base.id
+    np.testing.assert_array_equal(model.body_pos[base.id], [-0.127, 0, 0.02])
+
+
+def test_black_keys_sum_in_robopianist_order():
+    from piano_sim.piano import KEY_POSITIONS, PIANO_LENGTH, WHITE_KEY_PITCH
+
+    # C#4 (key 40): its twin group starts at white key 23 (C4), first of the pair
+    assert KEY_POSITIONS[40, 1] == -PIANO_LENGTH * 0.5 + 1 * WHITE_KEY_PITCH + 23 * WHITE_KEY_PITCH
+    # A#4 (key 49): third of the triplet starting at white key 26 (F4)
+    assert KEY_POSITIONS[49, 1] == -PIANO_LENGTH * 0.5 + 3 * WHITE_KEY_PITCH + 26 * WHITE_KEY_PITCH
+    assert KEY_POSITIONS[1, 1] == 0.0225 + 0.5 * (-PIANO_LENGTH + 0.001)
+
+
+def test_activation_threshold_is_robopianists_literal():
+    from piano_sim.piano import ACTIVATION_THRESHOLD
+
+    assert ACTIVATION_THRESHOLD == 0.00872665

@@ -63,3 +63,24 @@ def test_the_env_goals_are_the_windows_the_graph_sends():
         np.testing.assert_array_equal(goals.goal(step).window, expected)
         fingering = trajectory.fingering[step] if step < len(trajectory) else np.zeros(10)
         np.testing.assert_array_equal(goals.goal(step).fingering, fingering)
+
+
+def test_goal_sequence_repeats_the_last_frame_after_the_piece():
+    from piano_score.trajectory import NoteTrajectory
+    from piano_sim.goal import GoalSequence
+
+    keys = np.zeros((3, 88), bool)
+    keys[2, 40] = True
+    sequence = GoalSequence(NoteTrajectory(keys=keys, sustain=np.array([0, 0, 1], bool)), 2)
+    last, after = sequence.goal(2), sequence.goal(3)
+    np.testing.assert_array_equal(after.window, last.window)
+    assert after.keys[40] and after.sustain
+
+
+def test_observation_without_fingering_has_1120_values():
+    parts = dict(key_state=np.zeros(88), sustain_state=0.0, rh_joints=np.zeros(26),
+                 lh_joints=np.zeros(26))  # fmt: skip
+    observation = build_observation(np.zeros((11, 89)), None, **parts)
+    assert "fingering" not in observation
+    space = observation_space(10, 26, fingering=False)
+    assert observation_size(space) == 1120 and space.contains(observation)

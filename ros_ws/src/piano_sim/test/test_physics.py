@@ -144,3 +144,42 @@ def test_a_snapshot_of_another_size_is_refused(physics):
     truncated = PhysicsSnapshot(snapshot.integration_state[:-1], 0.0, 0.0)
     with pytest.raises(ConfigError, match="state values"):
         physics.restore(truncated)
+
+
+def test_a_control_step_leaves_mjdata_up_to_date_with_the_new_state(physics):
+    """RoboPianist's legacy step: after the substeps mj_step1 refreshes positions, velocities
+    and contacts, so rewards read the state after the step, not 5 ms before it."""
+    import mujoco
+
+    rng = np.random.default_rng(2)
+    low, high = physics.ctrl_range.T
+    for _ in range(3):
+        physics.step(rng.uniform(low, high))
+    fresh = mujoco.MjData(physics.model)
+    state = np.empty(mujoco.mj_stateSize(physics.model, mujoco.mjtState.mjSTATE_INTEGRATION))
+    mujoco.mj_getState(physics.model, physics.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+    mujoco.mj_setState(physics.model, fresh, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+    mujoco.mj_forward(physics.model, fresh)
+    for field in ("actuator_velocity", "site_xpos", "geom_xpos"):
+        np.testing.assert_array_equal(getattr(physics.data, field), getattr(fresh, field), field)
+    assert physics.data.ncon == fresh.ncon
+    # and the steps themselves are plain MuJoCo steps: the same states as mj_step alone
+    twin = PianoPhysics(physics.config)
+    plain = mujoco.MjData(twin.model)
+    command = rng.uniform(low, high)
+    twin.step(command)
+    plain.ctrl[:] = command[:-1]
+    mujoco.mj_step(twin.model, plain, nstep=twin.n_substeps)
+    np.testing.assert_array_equal(twin.data.qpos, plain.qpos)
+    np.testing.assert_array_equal(twin.data.qvel, plain.qvel)
+
+
+def test_key_state_is_normalised_by_the_compiled_limits(physics):
+    for key, colour in ((39, "white"), (40, "black")):
+        joint = physics.model.joint(f"piano/{colour}_key_{key}_joint")
+        assert physics.key_max_angle[key] == joint.range[1]
+    rng = np.random.default_rng(4)
+    key_state = rng.uniform(0, 1, 88)
+    physics.set_state(physics.joint_positions.copy(), key_state)
+    angles = physics.data.qpos[physics._key_qpos]
+    np.testing.assert_array_equal(physics.key_state, angles / physics.key_max_angle)

@@ -57,10 +57,38 @@ def test_fingering_tolerance(distance, closeness):
 
 
 def test_energy_is_minus_coef_times_absolute_power():
-    force = np.array([1.0, -2.0, 0.5])
-    velocity = np.array([-3.0, 1.0, 0.0])
+    force = np.array([1.0, -2.0, 0.5, 0.0])
+    velocity = np.array([-3.0, 1.0, 0.0, 4.0])
     assert rewards.energy_reward(force, velocity) == pytest.approx(-5e-3 * (3.0 + 2.0))
     assert rewards.energy_reward(force, velocity, coef=0.1) == pytest.approx(-0.5)
+
+
+def test_energy_sums_each_hand_then_subtracts_them_in_turn():
+    rng = np.random.default_rng(5)
+    force, velocity = rng.normal(size=(2, 44)) * 10
+    power = np.abs(force) * np.abs(velocity)
+    expected = 0.0
+    for hand in (power[:22], power[22:]):  # RoboPianist: right hand, then left hand
+        expected -= 5e-3 * np.sum(hand)
+    assert rewards.energy_reward(force, velocity) == expected
+
+
+def test_tolerance_is_dm_controls_to_the_last_bit():
+    from dm_control.utils.rewards import tolerance
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-2, 2, 1000), [0.0, 0.05, 0.01, 1.0]])
+    for upper, margin in [(0.05, 0.5), (0.01, 0.1)]:
+        ours = rewards.tolerance(x, upper, margin)
+        theirs = tolerance(x, bounds=(0, upper), margin=margin, sigmoid="gaussian")
+        np.testing.assert_array_equal(ours, theirs)
+        for value in x[:50]:
+            assert rewards.tolerance(float(value), upper, margin) == tolerance(
+                value, bounds=(0, upper), margin=margin, sigmoid="gaussian"
+            )
+    # RoboPianist's margins are ten times its bounds
+    assert rewards.KEY_PRESS_MARGIN == rewards.KEY_CLOSE_ENOUGH * 10
+    assert rewards.FINGER_MARGIN == rewards.FINGER_CLOSE_ENOUGH * 10
 
 
 def test_ot_fingering_uses_the_optimal_assignment():
