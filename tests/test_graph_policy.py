@@ -109,7 +109,8 @@ def test_policy_node_drives_the_sim_in_lockstep_like_the_env(graph, ros_node, en
     for command in commands:
         action = policy.act(env.flatten(observation))
         expected = canonical_to_actuator(np.asarray(action, np.float64), env.physics.ctrl_range)
-        assert np.allclose(command.position, expected, atol=1e-6), command.step
+        # one conversion (piano_sim.actions) in the env and the node: equal to the last bit
+        assert list(command.position) == expected.tolist(), command.step
         observation, *_ = env.step(action)
 
 
@@ -162,7 +163,7 @@ def test_checkpoint_swap_between_steps_and_refusals(graph, ros_node, env, tmp_pa
         assert ros_node.spin_until(lambda: commands and commands[-1].step == step), node.output
         action = policy.act(env.flatten(env.task.observation(env.task.goal())))
         expected = canonical_to_actuator(np.asarray(action, np.float64), env.physics.ctrl_range)
-        assert np.allclose(commands[-1].position, expected, atol=1e-6)
+        assert list(commands[-1].position) == expected.tolist()
         env.step(action)
 
     play(0, first)
