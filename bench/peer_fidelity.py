@@ -23,7 +23,9 @@ Printed and written as JSON (maxima over all steps, absolute):
 
 Usage (not part of the test run: the first run installs the peer, ~1 min):
   python bench/peer_fidelity.py [--steps 200] [--piece twinkle] [--seed 0] --json OUT.json
-  [--peer-venv DIR]  (default $XDG_CACHE_HOME/pianist/peer-robopianist-1.0.10)
+  [--fingering none]  (the piece unfingered: RoboPianist's 1120 values and four terms)
+  [--no-goals]        (skip the repertoire's goal frames)
+  [--peer-venv DIR]   (default $XDG_CACHE_HOME/pianist/peer-robopianist-1.0.10)
 """
 
 import argparse
@@ -221,6 +223,8 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path)
     parser.add_argument("--peer-venv", type=Path, default=default_peer_venv())
     parser.add_argument("--no-goals", action="store_true", help="skip the repertoire check")
+    parser.add_argument("--fingering", choices=("annotated", "none"), default="annotated",
+                        help="none: play the piece unfingered (RoboPianist: 1120 values, 4 terms)")
     args = parser.parse_args(argv)
 
     python = peer_python(args.peer_venv)
@@ -229,17 +233,20 @@ def main(argv=None) -> int:
         score = load_score(args.piece)
         midi_path = workdir / "piece.mid"
         export(score, midi_path)
-        env = make_env(score.trajectory(control_timestep=0.05), n_steps_lookahead=PEER_OPTIONS["n_steps_lookahead"])
+        trajectory = score.trajectory(control_timestep=0.05, fingering=args.fingering)
+        env = make_env(trajectory, n_steps_lookahead=PEER_OPTIONS["n_steps_lookahead"])
         rng = np.random.default_rng(args.seed)
         actions = rng.uniform(-1.0, 1.0, (args.steps, env.action_space.shape[0]))
         commands = canonical_to_actuator(actions, env.physics.ctrl_range)
         np.save(workdir / "commands.npy", commands)
         ours = play_project(env, commands)
         peer = run_peer(python, {
-            "mode": "play", "midi": str(midi_path), "fingers": fingers(score),
+            "mode": "play", "midi": str(midi_path),
+            "fingers": fingers(score) if args.fingering == "annotated" else [],
             "commands": str(workdir / "commands.npy"), "options": PEER_OPTIONS,
         }, workdir)
-        result = {"piece": args.piece, "steps": args.steps, "seed": args.seed}
+        result = {"piece": args.piece, "steps": args.steps, "seed": args.seed,
+                  "fingering": args.fingering}
         result.update(compare_play(ours, peer))
         model_diff = {}
         for key in (k for k in peer if k.startswith("model_")):

@@ -34,6 +34,8 @@ def tolerance(x, upper: float, margin: float, lower: float = 0.0):
     array an array.
     """
     scalar = isinstance(x, float)
+    if scalar and lower <= x <= upper:
+        return 1.0
     x = np.asarray(x, dtype=np.float64)
     distance = np.where(x < lower, lower - x, x - upper) / margin
     value = np.exp(-0.5 * (distance * _GAUSSIAN_SCALE) ** 2)
@@ -78,9 +80,10 @@ def energy_reward(
     hand, and each hand's sum subtracted in turn, as RoboPianist does.
     """
     power = np.abs(actuator_force) * np.abs(actuator_velocity)
+    per_hand = len(power) // num_hands
     reward = 0.0
-    for hand_power in np.split(power, num_hands):
-        reward -= coef * float(np.sum(hand_power))
+    for start in range(0, num_hands * per_hand, per_hand):
+        reward -= coef * float(power[start : start + per_hand].sum())
     return reward
 
 
