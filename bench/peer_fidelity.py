@@ -44,7 +44,7 @@ for _package in ("piano_sim", "piano_score"):
 
 import numpy as np  # noqa: E402
 
-from piano_score.midi import TICKS_PER_BEAT, TEMPO  # noqa: E402
+from piano_score.midi import TEMPO, TICKS_PER_BEAT  # noqa: E402
 from piano_score.music import export, load_score, repertoire  # noqa: E402
 from piano_sim.actions import canonical_to_actuator  # noqa: E402
 from piano_sim.env import make_env  # noqa: E402
@@ -129,7 +129,10 @@ def play_project(env, commands: np.ndarray) -> dict:
     """Steps the project's env with the commands; the same records as the peer's."""
     physics = env.physics
     observation, _ = env.reset()
-    records = {"reset_obs": env.flatten(observation), "reset_joints": physics.joint_positions.copy()}
+    records = {
+        "reset_obs": env.flatten(observation),
+        "reset_joints": physics.joint_positions.copy(),
+    }
     steps = {k: [] for k in ("joints", "activation", "key_state", "sustain", "obs")}
     terms = {}
     done = False
@@ -164,13 +167,17 @@ def compare_play(ours: dict, peer: dict) -> dict:
     reward = {}
     for peer_name, name in PROJECT_TERMS.items():
         if f"reward_{peer_name}" in peer or f"reward_{name}" in ours:
-            reward[name] = max_diff(ours.get(f"reward_{name}", np.nan), peer.get(f"reward_{peer_name}", np.nan))
+            reward[name] = max_diff(
+                ours.get(f"reward_{name}", np.nan), peer.get(f"reward_{peer_name}", np.nan)
+            )
     reward["total"] = max_diff(ours["reward_total"], peer["reward_total"])
     obs_ours = np.vstack([ours["reset_obs"], ours["step_obs"]]).astype(np.float32)
     obs_peer = np.vstack([peer["reset_obs"], peer["step_obs"]]).astype(np.float32)
     return {
         "joint_max_diff": float(joint_diff.max()),
-        "key_steps_differing": int((ours["step_activation"] != peer["step_activation"]).any(axis=1).sum()),
+        "key_steps_differing": int(
+            (ours["step_activation"] != peer["step_activation"]).any(axis=1).sum()
+        ),
         "key_state_max_diff": max_diff(ours["step_key_state"], peer["step_key_state"]),
         "sustain_max_diff": max_diff(ours["step_sustain"], peer["step_sustain"]),
         "reward_max_diff": reward,
@@ -178,7 +185,11 @@ def compare_play(ours: dict, peer: dict) -> dict:
         "obs_size": [int(obs_ours.shape[1]), int(obs_peer.shape[1])],
         "reset_joint_max_diff": max_diff(ours["reset_joints"], peer["reset_joints"]),
         "first_differing_step": int(differing[0]) if len(differing) else None,
-        "joint_diff_at": {str(s): float(joint_diff[s]) for s in (0, 3, 10, 100, len(joint_diff) - 1) if s < len(joint_diff)},
+        "joint_diff_at": {
+            str(s): float(joint_diff[s])
+            for s in (0, 3, 10, 100, len(joint_diff) - 1)
+            if s < len(joint_diff)
+        },
     }
 
 
@@ -190,26 +201,36 @@ def compare_goals(python: Path, workdir: Path, control_timestep: float) -> dict:
         export(score, path)
         pieces[name] = {"midi": str(path), "fingers": fingers(score)}
         trajectories[name] = score.trajectory(control_timestep=control_timestep)
-    peer = run_peer(python, {"mode": "goals", "pieces": pieces, "control_timestep": control_timestep}, workdir)
+    peer = run_peer(
+        python, {"mode": "goals", "pieces": pieces, "control_timestep": control_timestep}, workdir
+    )
     per_piece = {}
     for name, trajectory in trajectories.items():
         keys, sustain, key_fingers = (peer[f"{name}/{k}"] for k in ("keys", "sustain", "fingers"))
         ours_fingers = trajectory.key_fingers
         if ours_fingers is None:
             ours_fingers = np.full(trajectory.keys.shape, -1, np.int8)
-        peer_fingers = np.where(keys, key_fingers, -1) if bool(peer[f"{name}/has_fingering"]) else np.full(keys.shape, -1, np.int8)
+        peer_fingers = (
+            np.where(keys, key_fingers, -1)
+            if bool(peer[f"{name}/has_fingering"])
+            else np.full(keys.shape, -1, np.int8)
+        )
         ours_fingers = np.where(trajectory.keys, ours_fingers, -1)
         same_shape = keys.shape == trajectory.keys.shape
         per_piece[name] = {
             "frames": [len(trajectory), len(keys)],
             "keys_equal": bool(same_shape and (keys == trajectory.keys).all()),
             "fingers_equal": bool(same_shape and (peer_fingers == ours_fingers).all()),
-            "sustain_equal": bool(sustain.shape == trajectory.sustain.shape and (sustain == trajectory.sustain).all()),
+            "sustain_equal": bool(
+                sustain.shape == trajectory.sustain.shape and (sustain == trajectory.sustain).all()
+            ),
             "peer_sustain_events": int(peer[f"{name}/sustain_events"]),
             "our_sustain_events": len(load_score(name).sustain),
         }
     return {
-        "goal_frames_equal": all(p["keys_equal"] and p["fingers_equal"] for p in per_piece.values()),
+        "goal_frames_equal": all(
+            p["keys_equal"] and p["fingers_equal"] for p in per_piece.values()
+        ),
         "sustain_frames_equal": all(p["sustain_equal"] for p in per_piece.values()),
         "per_piece": per_piece,
     }
@@ -223,8 +244,12 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path)
     parser.add_argument("--peer-venv", type=Path, default=default_peer_venv())
     parser.add_argument("--no-goals", action="store_true", help="skip the repertoire check")
-    parser.add_argument("--fingering", choices=("annotated", "none"), default="annotated",
-                        help="none: play the piece unfingered (RoboPianist: 1120 values, 4 terms)")
+    parser.add_argument(
+        "--fingering",
+        choices=("annotated", "none"),
+        default="annotated",
+        help="none: play the piece unfingered (RoboPianist: 1120 values, 4 terms)",
+    )
     args = parser.parse_args(argv)
 
     python = peer_python(args.peer_venv)
@@ -240,17 +265,27 @@ def main(argv=None) -> int:
         commands = canonical_to_actuator(actions, env.physics.ctrl_range)
         np.save(workdir / "commands.npy", commands)
         ours = play_project(env, commands)
-        peer = run_peer(python, {
-            "mode": "play", "midi": str(midi_path),
-            "fingers": fingers(score) if args.fingering == "annotated" else [],
-            "commands": str(workdir / "commands.npy"), "options": PEER_OPTIONS,
-        }, workdir)
-        result = {"piece": args.piece, "steps": args.steps, "seed": args.seed,
-                  "fingering": args.fingering}
+        peer = run_peer(
+            python,
+            {
+                "mode": "play",
+                "midi": str(midi_path),
+                "fingers": fingers(score) if args.fingering == "annotated" else [],
+                "commands": str(workdir / "commands.npy"),
+                "options": PEER_OPTIONS,
+            },
+            workdir,
+        )
+        result = {
+            "piece": args.piece,
+            "steps": args.steps,
+            "seed": args.seed,
+            "fingering": args.fingering,
+        }
         result.update(compare_play(ours, peer))
         model_diff = {}
         for key in (k for k in peer if k.startswith("model_")):
-            field = key[len("model_"):]
+            field = key[len("model_") :]
             model_diff[field] = max_diff(getattr(env.physics.model, field), peer[key])
         result["model_max_diff"] = model_diff
         if not args.no_goals:

@@ -1,9 +1,9 @@
 """The observation: one builder shared by the env and the policy node, and its flat layout.
 
 Keys and sizes follow RoboPianist (for L = 10 and the full action space, 1130 values; 1176 with
-the previous action and reward; without fingering, as for a piece that has none, 10 fewer). The flat vector concatenates the keys in sorted order: action,
-fingering, goal, lh_shadow_hand/joints_pos, piano/state, piano/sustain_state, reward,
-rh_shadow_hand/joints_pos.
+the previous action and reward; without fingering, as for a piece that has none, 10 fewer).
+The flat vector concatenates the keys in sorted order: action, fingering, goal,
+lh_shadow_hand/joints_pos, piano/state, piano/sustain_state, reward, rh_shadow_hand/joints_pos.
 """
 
 import numpy as np

@@ -71,7 +71,10 @@ def _black_key_y(white_left: int) -> float:
     ``(white_left + 1) * pitch`` is up to 1e-16 m away.
     """
     group_start = white_left
-    while group_start > 0 and (group_start - 2) % 7 not in (0, 3):  # twins at 2 + 7n, triplets 5 + 7n
+    while group_start > 0 and (group_start - 2) % 7 not in (
+        0,
+        3,
+    ):  # twins at 2 + 7n, triplets 5 + 7n
         group_start -= 1
     place = white_left - group_start
     return -PIANO_LENGTH * 0.5 + (place + 1) * WHITE_KEY_PITCH + group_start * WHITE_KEY_PITCH

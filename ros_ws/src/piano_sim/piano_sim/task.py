@@ -241,7 +241,9 @@ class PianoTask:
         if goal.key_fingers is not None:
             # RoboPianist's order: the right hand's keys, then the left hand's, each by key.
             keys = np.flatnonzero(goal.key_fingers >= 0)
-            keys = np.concatenate([keys[goal.key_fingers[keys] < 5], keys[goal.key_fingers[keys] >= 5]])
+            keys = np.concatenate(
+                [keys[goal.key_fingers[keys] < 5], keys[goal.key_fingers[keys] >= 5]]
+            )
             fingertips = physics.fingertip_positions[goal.key_fingers[keys]]
             terms["fingering"] = rewards.fingering_reward(
                 fingertips, physics.key_target_positions(keys)
