@@ -47,6 +47,8 @@ _COLUMNS = (
 
 
 def _cell(value) -> str:
+    if value is None:  # a pedal score of a piece without pedal
+        return f"{'n/a':>8s}"
     return f"{value:8d}" if isinstance(value, int) else f"{value:8.3f}"
 
 

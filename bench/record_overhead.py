@@ -33,8 +33,8 @@ def run_driver(episodes: int, out_path: str) -> None:
     """Answers every state with zeros; writes each episode's (steps, rate) when all are done."""
     import rclpy
 
-    from piano_interfaces.msg import EpisodeEvent, HandCommand, KeyboardState
     from piano_graph import ros_graph
+    from piano_interfaces.msg import EpisodeEvent, HandCommand, KeyboardState
 
     rclpy.init()
     node = rclpy.create_node("bench_driver")

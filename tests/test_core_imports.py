@@ -9,7 +9,14 @@ import sys
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "ros_ws" / "src"
-PACKAGES = ["piano_graph", "piano_sim", "piano_score", "piano_expert", "piano_policy", "piano_eval"]
+PACKAGES = [
+    "piano_graph",
+    "piano_sim",
+    "piano_score",
+    "piano_expert",
+    "piano_policy",
+    "piano_eval",
+]
 # The thin adapters to topics and parameters, which import rclpy by design.
 ROS_FACING = {
     "piano_graph.player_topics",

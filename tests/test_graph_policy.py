@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from piano_score.config import ScoreConfig, load_trajectory
 from piano_graph.goal_message import goal_window_message
+from piano_score.config import ScoreConfig, load_trajectory
 
 PIECE = "twinkle"
 
@@ -46,8 +46,8 @@ def state_messages(env, episode, step, stamp_ns):
 
 
 def test_node_observation_equals_env_observation(env):
-    from piano_policy.graph_state import ObservationJoiner
     from piano_graph.goal_message import goal_window_arrays
+    from piano_policy.graph_state import ObservationJoiner
 
     trajectory = load_trajectory(ScoreConfig(piece=PIECE))
     joiner = ObservationJoiner(env.physics.joint_names)
@@ -74,8 +74,8 @@ def test_node_observation_equals_env_observation(env):
 
 
 def test_policy_node_drives_the_sim_in_lockstep_like_the_env(graph, ros_node, env):
-    from piano_interfaces.msg import EpisodeEvent, HandCommand
     from piano_graph.ros_graph import EPISODE_QOS, STEP_HISTORY_QOS
+    from piano_interfaces.msg import EpisodeEvent, HandCommand
     from piano_sim.actions import canonical_to_actuator
 
     steps = 50
@@ -129,8 +129,8 @@ def _truncated_piece(path, steps):
 def test_checkpoint_swap_between_steps_and_refusals(graph, ros_node, env, tmp_path):
     from sensor_msgs.msg import JointState
 
-    from piano_interfaces.msg import GoalWindow, HandCommand, KeyboardState
     from piano_graph.ros_graph import STEP_QOS
+    from piano_interfaces.msg import GoalWindow, HandCommand, KeyboardState
     from piano_sim.actions import canonical_to_actuator
 
     first, second = fresh_policy(env, seed=1), fresh_policy(env, seed=2)

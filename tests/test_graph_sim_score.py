@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from piano_score.config import ScoreConfig, load_trajectory
 from piano_graph.goal_message import goal_window_arrays, goal_window_message
+from piano_score.config import ScoreConfig, load_trajectory
 
 STEPS = 100
 
@@ -18,8 +18,8 @@ def subscribe(node, msg_type, topic, qos=None):
 
 
 def test_sim_node_lockstep_serves_every_step_once_and_rejects_bad_commands(graph, ros_node):
-    from piano_interfaces.msg import GoalWindow, HandCommand, KeyboardState, RewardTerms
     from piano_graph.ros_graph import STEP_QOS
+    from piano_interfaces.msg import GoalWindow, HandCommand, KeyboardState, RewardTerms
     from piano_sim.goal import Goal, goal_window
     from piano_sim.physics import PianoPhysics
     from piano_sim.task import PianoTask
@@ -93,8 +93,8 @@ def test_sim_node_lockstep_serves_every_step_once_and_rejects_bad_commands(graph
 
 
 def test_score_node_windows_match_the_core_trajectory(graph, ros_node):
-    from piano_interfaces.msg import GoalWindow, KeyboardState
     from piano_graph.ros_graph import STEP_QOS
+    from piano_interfaces.msg import GoalWindow, KeyboardState
 
     config = ScoreConfig(piece="c_major_scale_two_hands", lookahead=3, transpose=2, stretch=1.25)
     score = graph.ros2(
@@ -136,8 +136,8 @@ def test_score_node_refuses_a_bad_piece_in_one_line(graph, piece, problem):
 def test_realtime_mode_steps_at_20_hz_with_the_held_command(graph, ros_node):
     import time
 
-    from piano_interfaces.msg import GoalWindow, HandCommand, RewardTerms
     from piano_graph.ros_graph import STEP_HISTORY_QOS
+    from piano_interfaces.msg import GoalWindow, HandCommand, RewardTerms
 
     rewards = subscribe(ros_node, RewardTerms, "/piano/reward")
     # with the publisher's history: on a busy machine this may match the score after its

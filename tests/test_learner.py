@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piano_score.config import ScoreConfig, load_trajectory
 from piano_graph.goal_message import goal_window_message
+from piano_score.config import ScoreConfig, load_trajectory
 
 STEPS = 40
 

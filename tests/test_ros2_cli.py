@@ -109,16 +109,19 @@ def test_bag_play_at_a_rate_and_bag_info(graph, ros_node, tmp_path):
     info = graph.run("ros2", "bag", "info", bag)
     assert info.returncode == 0, info.stderr
     assert "Topic: /piano/replayed | Type: std_msgs/msg/String | Count: 11" in info.stdout
-    received = []
+    received = []  # (send time in ns, data): the player's pacing, whenever this test spins
     ros_node.create_subscription(
-        String, "/piano/replayed", lambda msg: received.append((time.monotonic(), msg.data)), 100
+        String,
+        "/piano/replayed",
+        lambda msg, info: received.append((info["source_timestamp"], msg.data)),
+        100,
     )
     player = graph.ros2("bag", "play", "--rate", "2", bag, "--wait-for-subscribers", "20")
     assert ros_node.spin_until(lambda: len(received) == 11, timeout=30), player.output
     assert player.wait(timeout=30) == 0, player.output
     assert [data for _, data in received] == [f"message {i}" for i in range(11)]
-    span = received[-1][0] - received[0][0]
-    assert 0.3 < span < 0.9, span  # 0.5 s at rate 2; 1 s at rate 1
+    span = (received[-1][0] - received[0][0]) / 1e9
+    assert 0.4 < span < 0.8, span  # 0.5 s at rate 2; 1 s at rate 1
 
 
 # Every verb, and options its --help must list.

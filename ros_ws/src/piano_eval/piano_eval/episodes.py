@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from piano_eval.metrics import precision_recall_f1
+from piano_eval.metrics import is_applicable, precision_recall_f1
 
 
 class Player(Protocol):
@@ -50,15 +50,19 @@ class Episode:
         return precision_recall_f1(self.goal_keys, self.key_activation)
 
     @property
-    def sustain_scores(self) -> tuple[float, float, float]:
-        """Sustain pedal (precision, recall, F1), as ``key_scores``."""
-        return precision_recall_f1(self.goal_sustain[:, None], self.sustain_activation[:, None])
+    def sustain_scores(self) -> tuple[float, float, float] | None:
+        """Sustain pedal (precision, recall, F1), as ``key_scores``; None where the piece never
+        asks for the pedal (not applicable, rather than a perfect 1.0)."""
+        truth = self.goal_sustain[:, None]
+        if not is_applicable(truth):
+            return None
+        return precision_recall_f1(truth, self.sustain_activation[:, None])
 
-    def scores(self) -> dict[str, float]:
-        """The six scores by name: key_precision, ..., sustain_f1."""
+    def scores(self) -> dict[str, float | None]:
+        """The six scores by name: key_precision, ..., sustain_f1 (None: not applicable)."""
         named = {}
         for part, values in (("key", self.key_scores), ("sustain", self.sustain_scores)):
-            for name, value in zip(("precision", "recall", "f1"), values, strict=True):
+            for name, value in zip(("precision", "recall", "f1"), values or (None,) * 3):
                 named[f"{part}_{name}"] = value
         return named
 

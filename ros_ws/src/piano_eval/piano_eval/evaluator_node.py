@@ -15,9 +15,15 @@ from rclpy.node import Node
 
 from piano_eval.evaluation import RunEvaluation, write_report
 from piano_graph import goal_message, ros_graph
+from piano_graph.parameters import ParameterDoc
 from piano_interfaces.msg import EpisodeEvent, GoalWindow, KeyboardState, Metrics
 
 GIVE_UP_S = 2.0
+
+
+REPORT_PATH = ParameterDoc(
+    "report_path", "", "Where the report JSON is written at the end of each episode (empty: none)."
+)
 
 
 class EvaluatorNode(Node):
@@ -25,7 +31,7 @@ class EvaluatorNode(Node):
 
     def __init__(self):
         super().__init__("evaluator_node")
-        self.report_path = self.declare_parameter("report_path", "").value
+        self.report_path = self.declare_parameter(REPORT_PATH.name, REPORT_PATH.default).value
         self.run = RunEvaluation(
             on_step=self.publish_step, on_complete=self.write_report, on_skip=self.report_skip
         )
@@ -98,7 +104,9 @@ class EvaluatorNode(Node):
 
 
 def main(args=None):
-    ros_graph.run_node("evaluator_node", EvaluatorNode, args=args)
+    ros_graph.run_node(
+        "evaluator_node", EvaluatorNode, args=args, parameters=[REPORT_PATH], summary=__doc__
+    )
 
 
 if __name__ == "__main__":

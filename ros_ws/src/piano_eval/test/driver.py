@@ -13,8 +13,8 @@ import time
 
 import rclpy
 
-from piano_interfaces.msg import HandCommand, KeyboardState
 from piano_graph import ros_graph
+from piano_interfaces.msg import HandCommand, KeyboardState
 
 NUM_ACTUATORS = 45
 # Actuator indices (piano_sim's order): wrist flexion, first and middle finger knuckles, pedal.

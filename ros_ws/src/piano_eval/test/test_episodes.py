@@ -30,3 +30,16 @@ def test_an_episode_scores_its_keys_and_pedal_frame_by_frame():
             "sustain_f1": 0.5,
         }
     )
+
+
+def test_the_pedal_of_a_piece_without_pedal_is_not_applicable_not_perfect():
+    episode = Episode(
+        key_activation=np.zeros((3, 88), bool),
+        sustain_activation=np.zeros(3, bool),
+        goal_keys=np.zeros((3, 88), bool),
+        goal_sustain=np.zeros(3, bool),
+    )
+    assert episode.sustain_scores is None
+    scores = episode.scores()
+    assert [scores[f"sustain_{name}"] for name in ("precision", "recall", "f1")] == [None] * 3
+    assert scores["key_f1"] == 1.0  # silence asked, silence played

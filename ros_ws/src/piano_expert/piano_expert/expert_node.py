@@ -22,14 +22,24 @@ from piano_expert.expert import Expert
 from piano_expert.forearm_search import ForearmSearch, SearchConfig
 from piano_expert.planning import describe_skipped
 from piano_graph import goal_message, ros_graph
+from piano_graph.joining import RecentArrivals, is_restart, stamp_ns
+from piano_graph.parameters import ParameterDoc, config_parameters
 from piano_graph.player_topics import create_player_endpoints
 from piano_interfaces.msg import HandCommand
-from piano_policy.graph_state import RecentArrivals, stamp_ns
 from piano_score.config import ScoreConfig, load_trajectory
 from piano_score.music import ScoreError
 from piano_sim.errors import PianoSimError
 from piano_sim.physics import PianoPhysics
 from piano_sim.scene import SceneConfig
+
+REDUCED_ACTION_SPACE = ParameterDoc(
+    "reduced_action_space", False, "The sim's action space (must match the sim node's)."
+)
+FOREARM_SEARCH = ParameterDoc(
+    "forearm_search",
+    False,
+    "Search the forearm commands through a copy of the simulation (about 50 times slower).",
+)
 
 
 class ExpertNode(Node):
@@ -38,12 +48,14 @@ class ExpertNode(Node):
     def __init__(self):
         super().__init__("expert_node")
         self.score_config = ros_graph.declare_config(self, ScoreConfig())
-        reduced = self.declare_parameter("reduced_action_space", False).value
+        reduced = self.declare_parameter(
+            REDUCED_ACTION_SPACE.name, REDUCED_ACTION_SPACE.default
+        ).value
         self.trajectory = load_trajectory(self.score_config)
         physics = PianoPhysics(SceneConfig(reduced_action_space=reduced))
         self.joint_names = physics.joint_names
         self.expert = Expert(self.trajectory, physics)
-        search = self.declare_parameter("forearm_search", False).value
+        search = self.declare_parameter(FOREARM_SEARCH.name, FOREARM_SEARCH.default).value
         search_config = ros_graph.declare_config(self, SearchConfig(), prefix="search.")
         # the search watches `physics`, which this node steps with its own commands
         self.search = ForearmSearch(self.expert, physics, search_config) if search else None
@@ -81,6 +93,8 @@ class ExpertNode(Node):
         if last is not None and (last.episode, last.step) == (msg.episode, msg.step):
             self.publisher.publish(last)  # the sim published the state again
             return
+        if is_restart(last, msg):
+            self.last_answer = None  # a new sim: its states are new, whatever their step
         if msg.step >= len(self.trajectory):
             return  # the state after the last step only closes the episode
         positions = self.joints.get(stamp_ns(msg.header.stamp))
@@ -131,7 +145,17 @@ class ExpertNode(Node):
 
 def main(args=None):
     ros_graph.run_node(
-        "expert_node", ExpertNode, (ScoreError, ExpertError, PianoSimError, ValueError), args
+        "expert_node",
+        ExpertNode,
+        (ScoreError, ExpertError, PianoSimError, ValueError),
+        args,
+        parameters=[
+            *config_parameters(ScoreConfig()),
+            REDUCED_ACTION_SPACE,
+            FOREARM_SEARCH,
+            *config_parameters(SearchConfig(), prefix="search."),
+        ],
+        summary=__doc__,
     )
 
 

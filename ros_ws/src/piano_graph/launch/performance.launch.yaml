@@ -31,8 +31,9 @@ launch:
     description: the bag directory the recorder writes (it must not exist yet)
 - arg:
     name: report
-    default: performance_report.json
-    description: the report the evaluator writes at the end of the episode
+    default: ""
+    description: "the report the evaluator writes at the end of the episode (empty: none; the
+      evaluator logs its summary either way)"
 - arg:
     name: namespace
     default: /

@@ -3,8 +3,8 @@ can stand in for the other."""
 
 from sensor_msgs.msg import JointState
 
-from piano_interfaces.msg import GoalWindow, HandCommand, KeyboardState
 from piano_graph import ros_graph
+from piano_interfaces.msg import GoalWindow, HandCommand, KeyboardState
 
 
 def create_player_endpoints(node, on_joints, on_keyboard, on_goal):

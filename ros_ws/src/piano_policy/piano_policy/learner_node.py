@@ -23,6 +23,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from piano_eval.bag import BagError
+from piano_graph import ros_graph
+from piano_graph.parameters import ParameterDoc, config_parameters
 from piano_interfaces.msg import EpisodeEvent, GoalWindow, HandCommand, KeyboardState, RewardTerms
 from piano_policy.droq import DroQ, DroQConfig
 from piano_policy.layout import ObservationLayout
@@ -30,8 +32,6 @@ from piano_policy.networks import NetworkConfig
 from piano_policy.replay import ReplayBuffer, sample_mixed
 from piano_policy.train import resolve_device
 from piano_policy.transitions import STREAMS, TransitionAssembler, load_bag, load_demonstrations
-from piano_graph import ros_graph
-from piano_graph.parameters import ParameterDoc, config_parameters
 from piano_sim.hands import joint_names
 from piano_sim.observation import observation_space
 from piano_sim.physics import ctrl_range

@@ -17,14 +17,16 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
+from piano_graph import goal_message, ros_graph
+from piano_graph.joining import is_restart
+from piano_graph.parameters import config_parameters
+from piano_graph.player_topics import create_player_endpoints
 from piano_interfaces.msg import HandCommand, RewardTerms
 from piano_policy.checkpoint import CheckpointError
 from piano_policy.graph_state import ObservationJoiner
 from piano_policy.layout import ObservationLayout
 from piano_policy.networks import NetworkConfig
-from piano_graph.player_topics import create_player_endpoints
 from piano_policy.policy import Policy
-from piano_graph import goal_message, ros_graph
 from piano_sim.actions import canonical_to_actuator
 from piano_sim.hands import joint_names
 from piano_sim.observation import flatten_observation, observation_space
@@ -147,6 +149,8 @@ class PolicyNode(Node):
         if self.is_answered(msg):  # the sim published the state again: it missed our answer
             self.publisher.publish(self.last_answer)
             return
+        if is_restart(self.last_answer, msg):
+            self.last_answer = None  # a new sim: its states are new, whatever their step
         self.joiner.add_keyboard(msg)
         self.answer()
 
@@ -185,7 +189,14 @@ class PolicyNode(Node):
 def main(args=None):
     # batch-1 inference gains nothing from threads, and they contend with the sim's cores
     torch.set_num_threads(1)
-    ros_graph.run_node("policy_node", PolicyNode, (CheckpointError,), args)
+    ros_graph.run_node(
+        "policy_node",
+        PolicyNode,
+        (CheckpointError,),
+        args,
+        parameters=config_parameters(PolicyNodeConfig()),
+        summary=__doc__,
+    )
 
 
 if __name__ == "__main__":

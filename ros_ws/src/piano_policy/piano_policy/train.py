@@ -30,7 +30,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from piano_eval.bag import BagError
-from piano_eval.metrics import precision_recall_f1
+from piano_eval.metrics import is_applicable, precision_recall_f1
 from piano_policy import checkpoint
 from piano_policy.checkpoint import CheckpointError
 from piano_policy.config import ConfigError, from_dict, to_dict
@@ -438,7 +438,12 @@ class Trainer:
                     ("key", slice(0, NUM_KEYS)),
                     ("sustain", slice(NUM_KEYS, None)),
                 ):
-                    p, r, f1 = precision_recall_f1(truth[:, columns], pressed[:, columns])
+                    # a piece that never asks for the pedal has no pedal score (NaN), not 1.0
+                    p, r, f1 = (
+                        precision_recall_f1(truth[:, columns], pressed[:, columns])
+                        if is_applicable(truth[:, columns])
+                        else (math.nan,) * 3
+                    )
                     score.update(
                         {f"{prefix}_precision": p, f"{prefix}_recall": r, f"{prefix}_f1": f1}
                     )

@@ -12,11 +12,11 @@ started late or was cut short still gives the transitions it holds whole (see `f
 import numpy as np
 
 from piano_eval.bag import BagError, DecodedMessages
-from piano_policy.graph_state import ObservationJoiner
-from piano_policy.replay import ReplayBuffer
 from piano_graph import topics
 from piano_graph.goal_message import goal_window_arrays
 from piano_graph.topics import DEFAULT_NAMESPACE, END_EVENT
+from piano_policy.graph_state import ObservationJoiner
+from piano_policy.replay import ReplayBuffer
 from piano_sim.actions import actuator_to_canonical
 from piano_sim.observation import flatten_observation
 

@@ -5,8 +5,9 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from piano_graph.goal_message import goal_window_arrays, goal_window_message
+from piano_graph.joining import RecentArrivals
 from piano_interfaces.msg import KeyboardState
-from piano_policy.graph_state import KEPT_PARTS, ObservationJoiner, RecentArrivals
+from piano_policy.graph_state import KEPT_PARTS, ObservationJoiner
 from piano_score.config import ScoreConfig, load_trajectory
 from piano_sim.hands import joint_names
 from piano_sim.observation import RH_JOINTS

@@ -160,8 +160,9 @@ def test_piano_run_scores_keys_and_pedal_and_resumes(tmp_path):
     ]
     assert main(args) == 0
     row = rows(out)[-1]
-    for name in ("key_precision", "key_recall", "key_f1", "sustain_f1"):
+    for name in ("key_precision", "key_recall", "key_f1"):
         assert 0.0 <= float(row[name]) <= 1.0
+    assert row["sustain_f1"] == "nan"  # twinkle has no pedal: not applicable, not 1.0
     assert float(row["eval_episode_return"]) > 0  # the piano's rewards are positive
     assert main(["--out", str(out), "--resume", "--steps", "60"]) == 0
     assert [int(r["step"]) for r in rows(out)] == [40, 60]

@@ -10,12 +10,18 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from piano_interfaces.msg import EpisodeEvent, GoalWindow, KeyboardState
 from piano_graph import goal_message, ros_graph
+from piano_graph.parameters import ParameterDoc, config_parameters
+from piano_interfaces.msg import EpisodeEvent, GoalWindow, KeyboardState
 from piano_score.config import ScoreConfig, load_trajectory
 from piano_score.music import ScoreError
 
 MODES = ("lockstep", "realtime")
+
+
+MODE = ParameterDoc(
+    "mode", "lockstep", "lockstep (answer each KeyboardState) | realtime (follow /clock)."
+)
 
 
 class ScoreNode(Node):
@@ -23,7 +29,7 @@ class ScoreNode(Node):
 
     def __init__(self):
         super().__init__("score_node")
-        self.declare_parameter("mode", "lockstep")
+        self.declare_parameter(MODE.name, MODE.default)
         self.config = ros_graph.declare_config(self, ScoreConfig())
         self.trajectory = load_trajectory(self.config)  # a bad initial piece stops the node
         self.next_trajectory = self.trajectory
@@ -48,12 +54,12 @@ class ScoreNode(Node):
 
     @property
     def mode(self):
-        return self.get_parameter("mode").value
+        return self.get_parameter(MODE.name).value
 
     def on_set_parameters(self, parameters):
-        score_parameters = [p for p in parameters if p.name != "mode"]
+        score_parameters = [p for p in parameters if p.name != MODE.name]
         for parameter in parameters:
-            if parameter.name == "mode" and parameter.value not in MODES:
+            if parameter.name == MODE.name and parameter.value not in MODES:
                 return SetParametersResult(successful=False, reason=f"mode must be one of {MODES}")
         if not score_parameters:
             return SetParametersResult(successful=True)
@@ -106,7 +112,14 @@ class ScoreNode(Node):
 
 
 def main(args=None):
-    ros_graph.run_node("score_node", ScoreNode, (ScoreError,), args)
+    ros_graph.run_node(
+        "score_node",
+        ScoreNode,
+        (ScoreError,),
+        args,
+        parameters=[MODE, *config_parameters(ScoreConfig())],
+        summary=__doc__,
+    )
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from piano_graph import goal_message, ros_graph
+from piano_graph.parameters import config_parameters
 from piano_interfaces.msg import EpisodeEvent, GoalWindow, HandCommand, KeyboardState, RewardTerms
 from piano_sim.errors import PianoSimError
 from piano_sim.goal import Goal, goal_window
@@ -39,8 +40,10 @@ SIM_TASK_FIELDS = (
     "control_timestep",
     "wrong_press_termination",
     "randomize_hand_positions",
+    "accumulate_hand_offsets",
     "energy_penalty_coef",
     "ignore_fingering",
+    "ot_fingering_reward",
     "disable_forearm_reward",
 )
 
@@ -345,7 +348,12 @@ class SimNode(Node):
 def main(args=None):
     # a parameter given with the wrong type (republish_period:=0) is a bad parameter too
     errors = (PianoSimError, ValueError, InvalidParameterTypeException)
-    ros_graph.run_node("sim_node", SimNode, errors, args)
+    parameters = [
+        *config_parameters(SimNodeConfig()),
+        *config_parameters(SceneConfig()),
+        *config_parameters(TaskConfig(), only=SIM_TASK_FIELDS),
+    ]
+    ros_graph.run_node("sim_node", SimNode, errors, args, parameters, summary=__doc__)
 
 
 if __name__ == "__main__":
