@@ -118,6 +118,11 @@ def main(argv=None):
         f"sustain F1 {score_text(summary['sustain_f1'])}, {summary['steps']} steps, "
         f"{summary['wrong_notes']} wrong / {summary['missed_notes']} missed notes"
     )
+    expert_log = out / "expert_node.log"
+    if expert_log.exists():  # what the expert planned, with the notes it had to skip
+        lines = expert_log.read_text().splitlines()
+        for line in [line for line in lines if "expert planned" in line][:1]:
+            print(f"[play] player: {line[line.index('expert planned') :]}")
     print(f"[play] bag:    {bag}\n[play] report: {report}")
     if not args.replay:
         evaluation = out / "evaluation"

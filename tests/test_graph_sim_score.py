@@ -107,18 +107,18 @@ def test_score_node_windows_match_the_core_trajectory(graph, ros_node):
     goals = subscribe(ros_node, GoalWindow, "/piano/goal")
     keyboard_pub = ros_node.create_publisher(KeyboardState, "/piano/keyboard", STEP_QOS)
     assert ros_node.spin_until(lambda: keyboard_pub.get_subscription_count() > 0)
-    for step in range(len(trajectory) + 2):  # two steps past the end: silent windows
+    for step in range(len(trajectory) + 2):  # past the end: the last frame's window, as the env
         keyboard_pub.publish(KeyboardState(episode=4, step=step))
         assert ros_node.spin_until(lambda: len(goals) > step, timeout=10), step
         msg = goals[step]
         assert (msg.episode, msg.step, msg.lookahead) == (4, step, 3)
         assert msg.num_steps == len(trajectory)
-        keys, sustain = trajectory.window(step, 3)
+        frame = min(step, len(trajectory) - 1)
+        keys, sustain = trajectory.window(frame, 3)
         arrays = goal_window_arrays(msg)
         assert np.array_equal(arrays["keys"], keys) and np.array_equal(arrays["sustain"], sustain)
-        if step < len(trajectory):
-            assert np.array_equal(arrays["fingering"], trajectory.fingering[step])
-            assert np.array_equal(arrays["key_fingers"], trajectory.key_fingers[step])
+        assert np.array_equal(arrays["fingering"], trajectory.fingering[frame])
+        assert np.array_equal(arrays["key_fingers"], trajectory.key_fingers[frame])
 
 
 @pytest.mark.parametrize(

@@ -19,6 +19,7 @@ def test_play_records_scores_and_replays_a_performance(graph, tmp_path, twinkle_
     assert report["steps"] == steps and report["piece"] == "opening"
     assert report["key_f1"] > 0.5, report  # the expert plays most of the notes
     assert f"key F1 {report['key_f1']:.3f}" in result.stdout
+    assert "[play] player: expert planned 'opening'" in result.stdout  # with what it skipped
     [bag] = [p for p in out.iterdir() if (p / "metadata.yaml").exists()]
     assert list(bag.glob("*.mcap"))
     metadata = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]

@@ -6,10 +6,15 @@ from piano_score.trajectory import NUM_FINGERS, NUM_KEYS, NoteTrajectory
 
 
 def goal_window_message(trajectory: NoteTrajectory, episode: int, step: int, lookahead: int):
-    """The GoalWindow of `step`: frames step..step+lookahead and the fingering of frame `step`."""
+    """The GoalWindow of `step`: frames step..step+lookahead and the fingering of frame `step`.
+
+    The state after the last step (step T) gets frame T-1's window and fingering, as the env's
+    (and RoboPianist's) last observation keeps them.
+    """
     from piano_interfaces.msg import GoalWindow
 
-    keys, sustain = trajectory.window(step, lookahead)
+    frame = min(step, len(trajectory) - 1)
+    keys, sustain = trajectory.window(frame, lookahead)
     msg = GoalWindow()
     msg.episode = episode
     msg.step = step
@@ -18,8 +23,7 @@ def goal_window_message(trajectory: NoteTrajectory, episode: int, step: int, loo
     msg.keys = keys.ravel().tolist()
     msg.sustain = sustain.tolist()
     if trajectory.key_fingers is not None:
-        past_end = step >= len(trajectory)
-        fingers = np.full(NUM_KEYS, -1) if past_end else trajectory.key_fingers[step]
+        fingers = trajectory.key_fingers[frame]
         msg.key_fingers = fingers.astype(np.int8).tolist()
         fingering = np.zeros(NUM_FINGERS, dtype=bool)
         fingering[fingers[fingers >= 0]] = True
