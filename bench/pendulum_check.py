@@ -36,7 +36,7 @@ def run(out_dir: str) -> dict:
             str(STEPS),
             "--warmup",
             "1000",
-            "--updates-per-step",
+            "--utd-ratio",
             "1",
             "--eval-interval",
             "1000",

@@ -1,13 +1,17 @@
 """DroQ: soft actor-critic with dropout + LayerNorm critics, as RoboPianist trains.
 
-One update (repeated ``updates_per_step`` times per environment step) is, as robopianist-rl:
+One update per environment step is, as robopianist-rl for ``utd_ratio`` 1 and as DroQ's
+update-to-data ratio G in general:
 
-1. critic: target r + γ·d·(min_i Q'_i(s', a') − α·log π(a'|s')), a' ~ π(s'), with dropout on in
-   the target critics; loss = mean over critics and batch of (Q_i(s, a) − target)²; then the
-   targets move by τ;
-2. actor: loss = mean(α·log π(ã|s) − mean_i Q_i(s, ã)), ã ~ π(s), with the updated critics
-   (dropout on);
-3. temperature: loss = α·(entropy − target entropy), target entropy = scale·|A|.
+1. G critic steps, each on a batch of its own: target r + γ·d·(min_i Q'_i(s', a') −
+   α·log π(a'|s')), a' ~ π(s'), with dropout on in the target critics; loss = mean over critics
+   and batch of (Q_i(s, a) − target)²; then the targets move by τ;
+2. one actor step on the last batch: loss = mean(α·log π(ã|s) − mean_i Q_i(s, ã)), ã ~ π(s),
+   with the updated critics (dropout on);
+3. one temperature step: loss = α·(entropy − target entropy), target entropy = scale·|A|.
+
+The critics are one :class:`~piano_policy.networks.CriticEnsemble`; the soft target update is
+one fused lerp over all target tensors, and the optimisers are torch's fused Adam.
 
 Learning from demonstrations adds behaviour cloning (:meth:`DroQ.bc_update`): the squared error
 of the deterministic action tanh(mean) to the demonstrated action. It is chosen over the
@@ -26,6 +30,7 @@ so two agents with the same seed and batches make identical updates.
 
 import copy
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,8 +38,15 @@ import torch
 
 from piano_policy.config import ConfigError
 from piano_policy.layout import ObservationLayout
-from piano_policy.networks import NetworkConfig, build_actor, build_critic
+from piano_policy.networks import NetworkConfig, build_actor, build_critics
 from piano_policy.policy import Policy
+
+CRITIC_LAYOUT = "ensemble"  # how state_dict stores the critics; older checkpoints lack it
+
+
+def _adam(parameters, lr: float) -> torch.optim.Adam:
+    """Adam as one fused kernel per step over all tensors (torch >= 2.4 on CPU and CUDA)."""
+    return torch.optim.Adam(parameters, lr=lr, fused=True)
 
 
 @dataclass(frozen=True)
@@ -61,8 +73,9 @@ class DroQConfig:
     """target entropy as a multiple of the action dimension"""
     backup_entropy: bool = True
     """subtract α·log π(a'|s') in the critic target"""
-    updates_per_step: int = 1
-    """updates (critic, actor, temperature) per environment step"""
+    utd_ratio: int = 1
+    """DroQ's update-to-data ratio G: critic steps per environment step, each on a batch of its
+    own, before the one actor and temperature step (robopianist-rl: 1; DroQ's paper: 20)"""
     bc_weight: float = 0.0
     """behaviour cloning in the actor loss on a batch's demonstration rows, times mean |Q|
     (0: plain DroQ; 0.4 is TD3+BC's)"""
@@ -72,8 +85,8 @@ class DroQConfig:
             raise ConfigError(f"gamma must be in [0, 1], got {self.gamma}")
         if not 0.0 < self.tau <= 1.0:
             raise ConfigError(f"tau must be in (0, 1], got {self.tau}")
-        if min(self.batch_size, self.num_critics, self.updates_per_step) < 1:
-            raise ConfigError("batch_size, num_critics and updates_per_step must be >= 1")
+        if min(self.batch_size, self.num_critics, self.utd_ratio) < 1:
+            raise ConfigError("batch_size, num_critics and utd_ratio must be >= 1")
         if min(self.actor_lr, self.critic_lr, self.temperature_lr, self.initial_temperature) <= 0:
             raise ConfigError("learning rates and the initial temperature must be positive")
         if self.bc_weight < 0:
@@ -130,18 +143,20 @@ class DroQ:
         init = torch.Generator().manual_seed(seed)
         actor = build_actor(layout, network, action_dim, init).to(self.device)
         self.policy = Policy(layout, network, actor)
-        self.critics = torch.nn.ModuleList(
-            build_critic(layout, network, action_dim, init) for _ in range(config.num_critics)
-        ).to(self.device)
+        self.critics = build_critics(layout, network, action_dim, config.num_critics, init).to(
+            self.device
+        )
         self.target_critics = copy.deepcopy(self.critics)
         self.target_critics.requires_grad_(False)
+        self.critic_parameters = list(self.critics.parameters())
+        self.target_parameters = list(self.target_critics.parameters())
         self.log_alpha = torch.tensor(
             math.log(config.initial_temperature), device=self.device, requires_grad=True
         )
         self.target_entropy = config.target_entropy_scale * action_dim
-        self.actor_optimizer = torch.optim.Adam(actor.parameters(), lr=config.actor_lr)
-        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=config.critic_lr)
-        self.temperature_optimizer = torch.optim.Adam([self.log_alpha], lr=config.temperature_lr)
+        self.actor_optimizer = _adam(actor.parameters(), config.actor_lr)
+        self.critic_optimizer = _adam(self.critic_parameters, config.critic_lr)
+        self.temperature_optimizer = _adam([self.log_alpha], config.temperature_lr)
         self.generator = torch.Generator(self.device).manual_seed(seed + 1)
         # Dropout is on in every critic evaluation, target ones included (robopianist-rl).
         self.critics.train()
@@ -161,20 +176,27 @@ class DroQ:
             }
         )
 
-    def update(self, batch: Batch, demonstrated: int = 0) -> dict[str, torch.Tensor]:
-        """One critic, actor and temperature update.
+    def update(self, batches: Sequence[Batch], demonstrated: int = 0) -> dict[str, torch.Tensor]:
+        """The update of one environment step: a critic step on each of ``utd_ratio`` batches,
+        then an actor and a temperature step on the last.
 
         Args:
-            batch: the transitions.
-            demonstrated: how many of the batch's first rows are demonstrations (the rows
+            batches: ``utd_ratio`` batches of transitions.
+            demonstrated: how many of the last batch's first rows are demonstrations (the rows
                 ``bc_weight`` clones).
 
         Returns:
-            Detached scalars on the device (no host sync): critic_loss, actor_loss,
-            temperature_loss, temperature, entropy, q.
+            Detached scalars on the device (no host sync): critic_loss and q (of the last
+            critic step), actor_loss, temperature_loss, temperature, entropy.
+
+        Raises:
+            ValueError: not ``utd_ratio`` batches.
         """
-        critic_loss, q = self.update_critics(batch)
-        actor_loss, entropy = self.update_actor(batch, demonstrated)
+        if len(batches) != self.config.utd_ratio:
+            raise ValueError(f"{len(batches)} batches for utd_ratio {self.config.utd_ratio}")
+        for batch in batches:
+            critic_loss, q = self.update_critics(batch)
+        actor_loss, entropy = self.update_actor(batches[-1], demonstrated)
         temperature_loss = self.log_alpha.exp() * (entropy - self.target_entropy)
         self.temperature_optimizer.zero_grad(set_to_none=True)
         temperature_loss.backward()
@@ -217,17 +239,11 @@ class DroQ:
         alpha = self.log_alpha.detach().exp()
         with torch.no_grad():
             next_action, next_log_prob = self.actor.sample(batch.next_obs, generator)
-            next_q = (
-                torch.stack(
-                    [c(batch.next_obs, next_action, generator) for c in self.target_critics]
-                )
-                .min(dim=0)
-                .values
-            )
+            next_q = self.target_critics(batch.next_obs, next_action, generator).min(dim=0).values
             if self.config.backup_entropy:
                 next_q = next_q - alpha * next_log_prob
             target = batch.reward + self.config.gamma * batch.discount * next_q
-        qs = torch.stack([c(batch.obs, batch.action, generator) for c in self.critics])
+        qs = self.critics(batch.obs, batch.action, generator)
         return (qs - target).square().mean(), qs.detach().mean()
 
     def update_critics(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -237,8 +253,7 @@ class DroQ:
         loss.backward()
         self.critic_optimizer.step()
         with torch.no_grad():
-            for target_p, p in zip(self.target_critics.parameters(), self.critics.parameters()):
-                target_p.lerp_(p, self.config.tau)
+            torch._foreach_lerp_(self.target_parameters, self.critic_parameters, self.config.tau)
         return loss.detach(), q
 
     def update_actor(
@@ -250,12 +265,10 @@ class DroQ:
         # The critics' encoders do not see the action, so only their MLPs need a graph; their
         # weights get no gradient (only the actor steps here).
         with torch.no_grad():
-            features = [c.features(batch.obs) for c in self.critics]
+            features = self.critics.features(batch.obs)
         action, log_prob, mode = self.actor.sample_with_mode(batch.obs, self.generator)
         self.critics.requires_grad_(False)
-        q = torch.stack(
-            [c.value(f, action, self.generator) for c, f in zip(self.critics, features)]
-        ).mean(dim=0)
+        q = self.critics.value(features, action, self.generator).mean(dim=0)
         self.critics.requires_grad_(True)
         loss = (alpha * log_prob - q).mean()
         if self.config.bc_weight and demonstrated:
@@ -270,6 +283,7 @@ class DroQ:
     def state_dict(self) -> dict:
         """Everything but the actor weights (which the policy part of a checkpoint holds)."""
         return {
+            "critic_layout": CRITIC_LAYOUT,
             "critics": self.critics.state_dict(),
             "target_critics": self.target_critics.state_dict(),
             "log_alpha": self.log_alpha.detach().cpu().clone(),
@@ -280,7 +294,18 @@ class DroQ:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        """Restores :meth:`state_dict` (load the actor weights through :attr:`policy`)."""
+        """Restores :meth:`state_dict` (load the actor weights through :attr:`policy`).
+
+        Raises:
+            ValueError: the state holds the critics in another layout (one module per critic,
+                as before the ensemble).
+        """
+        if state.get("critic_layout") != CRITIC_LAYOUT:
+            raise ValueError(
+                "its critics are stored one module per critic, by a version before the "
+                f"stacked {CRITIC_LAYOUT!r} layout; it cannot be resumed (its actor still loads "
+                "with Policy.from_checkpoint)"
+            )
         self.critics.load_state_dict(state["critics"])
         self.target_critics.load_state_dict(state["target_critics"])
         with torch.no_grad():

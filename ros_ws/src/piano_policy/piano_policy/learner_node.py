@@ -65,7 +65,8 @@ class LearnerConfig:
     warmup: int = 256
     """Transitions in the replay before the first update."""
     updates_per_tick: int = 10
-    """Updates per timer tick (the node handles messages between ticks)."""
+    """DroQ updates per timer tick (each utd_ratio critic steps and one actor step; the node
+    handles messages between ticks)."""
     capacity: int = 1_000_000
     """Replay capacity in transitions."""
     seed: int = 0
@@ -166,8 +167,9 @@ class LearnerNode(Node):
         for _ in range(config.updates_per_tick):
             if config.max_updates and self.updates >= config.max_updates:
                 break
-            batch, demonstrated = self.sample()
-            self.agent.update(self.agent.batch(vars(batch)), demonstrated)
+            samples = [self.sample() for _ in range(self.droq_config.utd_ratio)]
+            batches = [self.agent.batch(vars(batch)) for batch, _ in samples]
+            self.agent.update(batches, samples[-1][1])
             self.updates += 1
             if self.updates % config.checkpoint_interval == 0:
                 self.save_checkpoint()

@@ -6,10 +6,12 @@
 - ``gru``, ``lstm``: the same with a gated cell.
 - ``attention``: a small pre-norm transformer encoder over the frames, mean-pooled.
 
-The actor is a tanh-squashed diagonal Gaussian with a state-dependent log-std; the critic is
+The actor is a tanh-squashed diagonal Gaussian with a state-dependent log-std; a critic is
 Q(s, a) with the action joined after the encoder (to the flat observation for ``mlp``), its
-hidden layers Linear → Dropout → LayerNorm → activation as in DroQ. All Linear, RNN and
-attention projection weights are Xavier-uniform and their biases zero.
+hidden layers Linear → Dropout → LayerNorm → activation as in DroQ. The critics are one
+:class:`CriticEnsemble`: stacked weights, batched matrix products, so the ensemble costs about
+one critic's count of operations. All Linear, RNN and attention projection weights are
+Xavier-uniform and their biases zero.
 """
 
 import math
@@ -75,20 +77,6 @@ class NetworkConfig:
             raise ConfigError("log_std_min must be below log_std_max")
 
 
-class GeneratorDropout(nn.Module):
-    """Dropout whose mask comes from an explicit generator, so updates replay from a seed."""
-
-    def __init__(self, rate: float):
-        super().__init__()
-        self.rate = rate
-
-    def forward(self, x: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        if not self.training or self.rate == 0.0:
-            return x
-        keep = torch.rand(x.shape, generator=generator, device=x.device, dtype=x.dtype)
-        return x * (keep >= self.rate) / (1.0 - self.rate)
-
-
 class RecurrentEncoder(nn.Module):
     """An RNN, GRU or LSTM over the goal frames; its final hidden state is the feature."""
 
@@ -142,11 +130,7 @@ class ObservationEncoder(nn.Module):
             self.sequence = None
             self.out_size = layout.size
             return
-        if not layout.has_goal:
-            raise ConfigError(
-                f"encoder {config.encoder!r} reads the goal window, but the observation has no "
-                f"'goal' part ({layout.describe()}); use --encoder mlp"
-            )
+        _check_goal(layout, config)
         if config.encoder == "attention":
             self.sequence = AttentionEncoder(layout.frame_size, layout.num_frames, config)
         else:
@@ -160,6 +144,14 @@ class ObservationEncoder(nn.Module):
             return flat
         frames, static = split(self.layout, flat)
         return torch.cat((self.sequence(frames), static), dim=1)
+
+
+def _check_goal(layout: ObservationLayout, config: NetworkConfig) -> None:
+    if not layout.has_goal:
+        raise ConfigError(
+            f"encoder {config.encoder!r} reads the goal window, but the observation has no "
+            f"'goal' part ({layout.describe()}); use --encoder mlp"
+        )
 
 
 def split(layout: ObservationLayout, flat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -221,25 +213,115 @@ class Actor(nn.Module):
         return torch.tanh(self(flat)[0])
 
 
-class Critic(nn.Module):
-    """Q(s, a); the action joins the encoder's features (the flat observation for mlp)."""
+class StackedLinear(nn.Module):
+    """One Linear layer of each of ``members`` networks: weight (members, in, out), bias
+    (members, 1, out), applied to all members with one batched product."""
 
-    def __init__(self, layout: ObservationLayout, config: NetworkConfig, action_dim: int):
+    def __init__(self, members: int, in_size: int, out_size: int):
         super().__init__()
-        self.encoder = ObservationEncoder(layout, config)
-        self.linears, self.dropouts, self.norms = nn.ModuleList(), nn.ModuleList(), nn.ModuleList()
-        width = self.encoder.out_size + action_dim
+        self.weight = nn.Parameter(torch.empty(members, in_size, out_size))
+        self.bias = nn.Parameter(torch.zeros(members, 1, out_size))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(members, B, out) from (members, B, in), or from (B, in) that every member reads."""
+        if x.dim() == 2:
+            x = x.expand(self.weight.shape[0], *x.shape)
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class RecurrentEnsemble(nn.Module):
+    """``members`` independent RNN, GRU or LSTM encoders (torch's cell equations and gate
+    order) run as one: the input projection of every frame in one batched product, then one
+    batched product per frame. Returns the final hidden states (members, B, H)."""
+
+    GATES = {"rnn": 1, "gru": 3, "lstm": 4}
+
+    def __init__(self, cell: str, members: int, frame_size: int, hidden_size: int):
+        super().__init__()
+        self.cell = cell
+        gates = self.GATES[cell] * hidden_size
+        self.input = StackedLinear(members, frame_size, gates)
+        self.hidden = StackedLinear(members, hidden_size, gates)
+        self.out_size = hidden_size
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        batch, steps, _ = frames.shape
+        projected = self.input(frames.reshape(batch * steps, -1)).unflatten(1, (batch, steps))
+        hidden = frames.new_zeros(projected.shape[0], batch, self.out_size)
+        cell = torch.zeros_like(hidden)
+        for step in range(steps):
+            x, h = projected[:, :, step], self.hidden(hidden)
+            if self.cell == "rnn":
+                hidden = torch.tanh(x + h)
+            elif self.cell == "gru":
+                x_reset, x_update, x_new = x.chunk(3, dim=-1)
+                h_reset, h_update, h_new = h.chunk(3, dim=-1)
+                update = torch.sigmoid(x_update + h_update)
+                new = torch.tanh(x_new + torch.sigmoid(x_reset + h_reset) * h_new)
+                hidden = torch.lerp(new, hidden, update)  # (1 - z)·n + z·h
+            else:
+                gate_in, gate_forget, gate_cell, gate_out = (x + h).chunk(4, dim=-1)
+                cell = torch.sigmoid(gate_forget) * cell + torch.sigmoid(gate_in) * torch.tanh(
+                    gate_cell
+                )
+                hidden = torch.sigmoid(gate_out) * torch.tanh(cell)
+        return hidden
+
+
+class CriticEnsemble(nn.Module):
+    """``members`` critics Q_i(s, a) evaluated together on stacked weights.
+
+    Each member is a DroQ critic with weights of its own: its encoder, the action joined to the
+    features (to the flat observation for mlp), hidden layers Linear → Dropout → LayerNorm →
+    activation, a linear head. Recurrent encoders run as one :class:`RecurrentEnsemble`; the
+    attention encoders, one per member, in turn. A layer's dropout masks are drawn for all
+    members at once.
+    """
+
+    def __init__(
+        self, layout: ObservationLayout, config: NetworkConfig, action_dim: int, members: int
+    ):
+        super().__init__()
+        self.layout, self.num_critics, self.dropout = layout, members, config.critic_dropout
+        width = layout.size
+        self.recurrent, self.attention = None, None
+        if config.encoder in _RECURRENT:
+            _check_goal(layout, config)
+            self.recurrent = RecurrentEnsemble(
+                config.encoder, members, layout.frame_size, config.recurrent_size
+            )
+            width = self.recurrent.out_size + layout.static_size
+        elif config.encoder == "attention":
+            self.attention = nn.ModuleList(
+                ObservationEncoder(layout, config) for _ in range(members)
+            )
+            width = self.attention[0].out_size
+        self.linears = nn.ModuleList()
+        width += action_dim
         for size in config.hidden_dims:
-            self.linears.append(nn.Linear(width, size))
-            self.dropouts.append(GeneratorDropout(config.critic_dropout))
-            self.norms.append(nn.LayerNorm(size) if config.critic_layer_norm else nn.Identity())
+            self.linears.append(StackedLinear(members, width, size))
             width = size
+        if config.critic_layer_norm:
+            self.norm_scales = nn.ParameterList(
+                torch.ones(members, 1, size) for size in config.hidden_dims
+            )
+            self.norm_shifts = nn.ParameterList(
+                torch.zeros(members, 1, size) for size in config.hidden_dims
+            )
+        self.layer_norm = config.critic_layer_norm
         self.activation = _ACTIVATIONS[config.activation]()
-        self.head = nn.Linear(width, 1)
+        self.head = StackedLinear(members, width, 1)
 
     def features(self, flat: torch.Tensor) -> torch.Tensor:
-        """The encoder's output, which does not depend on the action."""
-        return self.encoder(flat)
+        """The encoders' outputs (members, B, F), or the flat observation (B, F) that every
+        member reads (mlp); they do not depend on the action."""
+        if self.recurrent is not None:
+            frames, static = split(self.layout, flat)
+            hidden = self.recurrent(frames)
+            return torch.cat((hidden, static.expand(self.num_critics, *static.shape)), dim=-1)
+        if self.attention is not None:
+            return torch.stack([encoder(flat) for encoder in self.attention])
+        return flat
 
     def value(
         self,
@@ -247,10 +329,22 @@ class Critic(nn.Module):
         action: torch.Tensor,
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
-        """Q (B,) from the features and the action; dropout masks drawn from ``generator``."""
-        x = torch.cat((features, action), dim=1)
-        for linear, dropout, norm in zip(self.linears, self.dropouts, self.norms):
-            x = self.activation(norm(dropout(linear(x), generator)))
+        """Q (members, B) from the features and the action; dropout masks from ``generator``."""
+        if features.dim() == 3:
+            action = action.expand(self.num_critics, *action.shape)
+        x = torch.cat((features, action), dim=-1)
+        for index, linear in enumerate(self.linears):
+            x = linear(x)
+            if self.training and self.dropout:
+                keep = torch.rand(x.shape, generator=generator, device=x.device, dtype=x.dtype)
+                x = x * (keep >= self.dropout) / (1.0 - self.dropout)
+            if self.layer_norm:
+                x = torch.addcmul(
+                    self.norm_shifts[index],
+                    F.layer_norm(x, x.shape[-1:]),
+                    self.norm_scales[index],
+                )
+            x = self.activation(x)
         return self.head(x).squeeze(-1)
 
     def forward(
@@ -260,7 +354,8 @@ class Critic(nn.Module):
 
 
 def initialize(module: nn.Module, generator: torch.Generator) -> None:
-    """Xavier-uniform weights and zero biases for every Linear, RNN and attention projection.
+    """Xavier-uniform weights and zero biases for every Linear (stacked ones per member), RNN and
+    attention projection.
 
     The position embedding of the attention encoder gets N(0, 0.02²); LayerNorms keep (1, 0).
     """
@@ -279,6 +374,10 @@ def initialize(module: nn.Module, generator: torch.Generator) -> None:
             elif isinstance(child, nn.MultiheadAttention):
                 nn.init.xavier_uniform_(child.in_proj_weight, generator=generator)
                 child.in_proj_bias.zero_()
+            elif isinstance(child, StackedLinear):  # Xavier bound of each member's (in, out)
+                bound = math.sqrt(6.0 / sum(child.weight.shape[1:]))
+                child.weight.uniform_(-bound, bound, generator=generator)
+                child.bias.zero_()
             elif isinstance(child, AttentionEncoder):
                 nn.init.normal_(child.position, std=0.02, generator=generator)
 
@@ -293,11 +392,16 @@ def build_actor(
     return actor
 
 
-def build_critic(
-    layout: ObservationLayout, config: NetworkConfig, action_dim: int, generator: torch.Generator
-) -> Critic:
-    """An initialised critic; its weights depend only on ``generator``."""
+def build_critics(
+    layout: ObservationLayout,
+    config: NetworkConfig,
+    action_dim: int,
+    num_critics: int,
+    generator: torch.Generator,
+) -> CriticEnsemble:
+    """An initialised ensemble of ``num_critics`` critics; its weights depend only on
+    ``generator``."""
     with torch.random.fork_rng(devices=[]):
-        critic = Critic(layout, config, action_dim)
-    initialize(critic, generator)
-    return critic
+        critics = CriticEnsemble(layout, config, action_dim, num_critics)
+    initialize(critics, generator)
+    return critics

@@ -34,7 +34,7 @@ from piano_eval.metrics import is_applicable, precision_recall_f1
 from piano_policy import checkpoint
 from piano_policy.checkpoint import CheckpointError
 from piano_policy.config import ConfigError, from_dict, to_dict
-from piano_policy.droq import DroQ, DroQConfig
+from piano_policy.droq import Batch, DroQ, DroQConfig
 from piano_policy.envs import (
     EVAL,
     PIANO,
@@ -254,6 +254,11 @@ class Trainer:
         size, ratio = self.config.droq.batch_size, self.config.demo_ratio
         return sample_mixed(self.replay, self.demonstrations, size, ratio, self.rng)
 
+    def sample_utd(self) -> tuple[list[Batch], int]:
+        """The ``utd_ratio`` batches of one DroQ update, and the demonstrated rows of each."""
+        samples = [self.sample() for _ in range(self.config.droq.utd_ratio)]
+        return [self.agent.batch(vars(batch)) for batch, _ in samples], samples[-1][1]
+
     def resume(self, payload: dict) -> None:
         """Restores a training checkpoint and rebuilds the episodes in progress."""
         path = self.checkpoints / "last.pt"
@@ -293,9 +298,8 @@ class Trainer:
             before = self.step
             self._env_step()
             if self.step >= config.warmup and len(self.replay):
-                for _ in range(config.droq.updates_per_step * config.num_envs):
-                    batch, demonstrated = self.sample()
-                    info = self.agent.update(self.agent.batch(vars(batch)), demonstrated)
+                for _ in range(config.num_envs):
+                    info = self.agent.update(*self.sample_utd())
                     self.log_means.add(info)
                     self.row_means.add(info)
             progress.update(self.step - before)

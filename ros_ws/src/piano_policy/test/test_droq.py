@@ -33,14 +33,14 @@ def test_defaults_are_the_seed_and_robopianist_hyperparameters():
         2,
     )
     assert config.actor_lr == config.critic_lr == config.temperature_lr == 3e-4
-    assert (config.initial_temperature, config.updates_per_step) == (1.0, 1)
+    assert (config.initial_temperature, config.utd_ratio) == (1.0, 1)
     with pytest.raises(ConfigError, match="gamma"):
         DroQConfig(gamma=1.5)
 
 
 def test_agent_has_two_critics_initial_temperature_one_and_target_entropy(layout, small_network):
     agent = agent_of(layout, small_network("rnn"))
-    assert len(agent.critics) == 2 and len(agent.target_critics) == 2
+    assert agent.critics.num_critics == agent.target_critics.num_critics == 2
     assert agent.log_alpha.exp().item() == pytest.approx(1.0)
     assert agent.target_entropy == -22.5
     for online, target in zip(
@@ -75,7 +75,7 @@ def test_the_update_moves_targets_by_tau_and_temperature_against_the_entropy_gap
         vars(filled_replay(layout, observations).sample(32, np.random.default_rng(1)))
     )
     old_targets = [p.clone() for p in agent.target_critics.parameters()]
-    info = agent.update(batch)
+    info = agent.update([batch])
     for old, target, online in zip(
         old_targets, agent.target_critics.parameters(), agent.critics.parameters()
     ):
@@ -95,7 +95,7 @@ def test_same_seed_on_cpu_gives_identical_first_ten_updates_and_another_seed_doe
         agent, rng = agent_of(layout, small_network("rnn"), seed), np.random.default_rng(3)
         torch.manual_seed(seed)  # the global RNG must not matter
         losses = [
-            agent.update(agent.batch(vars(replay.sample(32, rng))))["critic_loss"].item()
+            agent.update([agent.batch(vars(replay.sample(32, rng)))])["critic_loss"].item()
             for _ in range(10)
         ]
         return losses, [p.detach().clone() for p in agent.actor.parameters()]
@@ -109,7 +109,7 @@ def test_same_seed_on_cpu_gives_identical_first_ten_updates_and_another_seed_doe
 def test_state_dict_round_trip_continues_identically(layout, small_network, observations):
     replay = filled_replay(layout, observations)
     agent = agent_of(layout, small_network("gru"))
-    agent.update(agent.batch(vars(replay.sample(32, np.random.default_rng(0)))))
+    agent.update([agent.batch(vars(replay.sample(32, np.random.default_rng(0))))])
     saved = io.BytesIO()
     torch.save({"actor": agent.actor.state_dict(), "agent": agent.state_dict()}, saved)
     saved.seek(0)
@@ -118,7 +118,7 @@ def test_state_dict_round_trip_continues_identically(layout, small_network, obse
     copy.actor.load_state_dict(state["actor"])
     copy.load_state_dict(state["agent"])
     batch = agent.batch(vars(replay.sample(32, np.random.default_rng(1))))
-    assert agent.update(batch)["actor_loss"].item() == copy.update(batch)["actor_loss"].item()
+    assert agent.update([batch])["actor_loss"].item() == copy.update([batch])["actor_loss"].item()
 
 
 def test_bc_weight_pulls_the_actor_to_the_demonstrated_rows_only_when_set(
@@ -130,7 +130,7 @@ def test_bc_weight_pulls_the_actor_to_the_demonstrated_rows_only_when_set(
         agent = agent_of(layout, small_network("mlp"), bc_weight=bc_weight)
         batch = agent.batch(vars(batch_rows))
         for _ in range(30):
-            agent.update(batch, demonstrated)
+            agent.update([batch], demonstrated)
         demonstrated_rows = agent.batch({k: v[:16] for k, v in vars(batch_rows).items()})
         with torch.no_grad():
             return agent.bc_loss(demonstrated_rows).item()

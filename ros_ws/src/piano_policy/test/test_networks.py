@@ -6,7 +6,13 @@ import torch
 
 from piano_policy.config import ConfigError
 from piano_policy.layout import LayoutError, ObservationLayout
-from piano_policy.networks import NetworkConfig, build_actor, build_critic, split
+from piano_policy.networks import (
+    NetworkConfig,
+    StackedLinear,
+    build_actor,
+    build_critics,
+    split,
+)
 
 ENCODERS = ("mlp", "rnn", "gru", "lstm", "attention")
 
@@ -41,14 +47,14 @@ def test_layout_rejects_a_goal_that_is_not_whole_frames_and_wrong_observations(l
 def test_actor_and_critic_shapes_for_every_encoder(layout, encoder, small_network, observations):
     generator = torch.Generator().manual_seed(0)
     actor = build_actor(layout, small_network(encoder), 45, generator)
-    critic = build_critic(layout, small_network(encoder), 45, generator)
+    critics = build_critics(layout, small_network(encoder), 45, 2, generator)
     obs = torch.from_numpy(observations(layout, 5, seed=1))
     mean, log_std = actor(obs)
     action, log_prob = actor.sample(obs, generator)
     assert mean.shape == log_std.shape == action.shape == (5, 45)
     assert log_prob.shape == (5,) and torch.isfinite(log_prob).all()
     assert action.abs().max() <= 1.0 and actor.mode(obs).abs().max() <= 1.0
-    assert critic(obs, action).shape == (5,)
+    assert critics(obs, action).shape == (2, 5)
 
 
 @pytest.mark.parametrize("encoder", ENCODERS)
@@ -56,7 +62,7 @@ def test_weights_are_xavier_uniform_and_biases_zero(layout, encoder, small_netwo
     generator = torch.Generator().manual_seed(0)
     networks = [
         build_actor(layout, small_network(encoder), 45, generator),
-        build_critic(layout, small_network(encoder), 45, generator),
+        build_critics(layout, small_network(encoder), 45, 2, generator),
     ]
     checked = 0
     for network in networks:
@@ -67,6 +73,8 @@ def test_weights_are_xavier_uniform_and_biases_zero(layout, encoder, small_netwo
                 biases = [p for n, p in params.items() if n.startswith("bias")]
             elif isinstance(module, torch.nn.MultiheadAttention):
                 weights, biases = [params["in_proj_weight"]], [params["in_proj_bias"]]
+            elif isinstance(module, StackedLinear):  # each member's (in, out) has Xavier's bound
+                weights, biases = [w.T for w in params["weight"]], [params["bias"]]
             else:
                 continue
             for weight in weights:
@@ -106,7 +114,7 @@ def test_the_critic_reads_the_action_and_the_sequence_encoder_reads_the_goal(
     layout, small_network, observations
 ):
     generator = torch.Generator().manual_seed(0)
-    critic = build_critic(layout, small_network("rnn"), 45, generator)
+    critic = build_critics(layout, small_network("rnn"), 45, 2, generator)
     obs = torch.from_numpy(observations(layout, 3, seed=3))
     action = torch.zeros(3, 45)
     other_goal = obs.clone()

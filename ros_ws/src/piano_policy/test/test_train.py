@@ -179,7 +179,7 @@ def test_bad_flags_fail_with_an_error_naming_the_problem(tmp_path, capsys):
     assert "steps must be >= 1, got 0" in one_line(capsys.readouterr().err)
     with pytest.raises(SystemExit):  # a nested config's own check
         main([*PENDULUM, "--num-critics", "0", "--out", str(tmp_path / "b")])
-    assert "num_critics and updates_per_step must be >= 1" in one_line(capsys.readouterr().err)
+    assert "num_critics and utd_ratio must be >= 1" in one_line(capsys.readouterr().err)
     assert main([*PENDULUM, "--encoder", "rnn", "--out", str(tmp_path / "c")]) == 2
     assert "use --encoder mlp" in capsys.readouterr().err
     if not torch.cuda.is_available():
