@@ -1,28 +1,36 @@
-"""Learner throughput: DroQ updates/s per encoder, actor latency, replay bytes per transition.
+"""Learner throughput: DroQ updates/s per encoder against the reference update, actor latency,
+replay bytes per transition.
 
-Uses a synthetic 1130-value RoboPianist layout (L = 10), so no simulator is needed. Targets:
-rnn ÷ mlp updates/s >= 0.5 at batch 256; rnn actor p99 <= 1 ms at batch 1 on CPU; replay
-<= 1 KB per transition.
+Uses a synthetic 1130-value RoboPianist layout (L = 10, 45 actions, 3x256, 2 critics, batch
+256), so no simulator is needed. The reference is the straightforward update the package had
+before its critics became a stacked ensemble: one module per critic, a loop over the critics,
+one soft update per tensor, for-loop Adam. The two are timed in alternating slices of one run,
+so a load that drifts weighs on both. Targets: mlp and rnn speedup >= 1.3 on CPU; rnn actor
+p99 <= 1 ms at batch 1 on CPU; replay <= 1 KB per transition.
 
-    python bench/learner_throughput.py --json OUT.json [--seconds 3] [--threads N]
+    python bench/learner_throughput.py --json OUT.json [--seconds 3] [--threads 1]
 """
 
 import argparse
+import copy
 import json
 import platform
 import sys
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
+from torch import nn
 
-from piano_policy.droq import DroQ, DroQConfig
+from piano_policy.droq import Batch, DroQ, DroQConfig
 from piano_policy.layout import ObservationLayout
-from piano_policy.networks import NetworkConfig
+from piano_policy.networks import ACTIVATIONS, NetworkConfig, ObservationEncoder
 from piano_policy.policy import Policy
 from piano_policy.replay import ReplayBuffer
 
 ENCODERS = ("mlp", "rnn", "gru", "lstm", "attention")
+REFERENCE_ENCODERS = ("mlp", "rnn")
 PIANO_SIZES = {
     "fingering": 10,
     "goal": 11 * 89,
@@ -33,6 +41,149 @@ PIANO_SIZES = {
 }
 ACTION_DIM = 45
 BATCH = 256
+SLICE_SECONDS = 0.5
+
+
+class ReferenceCritic(nn.Module):
+    """One critic as its own module: encoder, Linear → Dropout → LayerNorm → activation, head."""
+
+    def __init__(self, layout: ObservationLayout, config: NetworkConfig, action_dim: int):
+        super().__init__()
+        self.encoder = ObservationEncoder(layout, config)
+        self.linears, self.norms = nn.ModuleList(), nn.ModuleList()
+        width = self.encoder.out_size + action_dim
+        for size in config.hidden_dims:
+            self.linears.append(nn.Linear(width, size))
+            self.norms.append(nn.LayerNorm(size) if config.critic_layer_norm else nn.Identity())
+            width = size
+        self.activation = ACTIVATIONS[config.activation]()
+        self.head = nn.Linear(width, 1)
+
+    def value(self, features, action, masks: list[torch.Tensor | None]) -> torch.Tensor:
+        """Q (B,); ``masks`` scale each hidden layer's output (None: no dropout)."""
+        x = torch.cat((features, action), dim=1)
+        for linear, norm, mask in zip(self.linears, self.norms, masks):
+            x = linear(x)
+            if mask is not None:
+                x = x * mask
+            x = self.activation(norm(x))
+        return self.head(x).squeeze(-1)
+
+
+class ReferenceDroQ:
+    """The reference update (utd 1, no behaviour cloning), with a copy of ``agent``'s weights,
+    temperature and generator state, so both start from the same numbers.
+
+    Its dropout masks come from the generator in the ensemble's order (per layer, all critics
+    at once) and are the same test as the ensemble's, so one update of each on the same batch
+    gives the same result.
+    """
+
+    def __init__(self, agent: DroQ, network: NetworkConfig, layout: ObservationLayout):
+        self.agent_config, self.network = agent.config, network
+        self.actor = copy.deepcopy(agent.actor)
+        self.critics = nn.ModuleList(
+            member_critic(agent.critics, index, layout, network)
+            for index in range(agent.critics.num_critics)
+        )
+        self.target_critics = nn.ModuleList(
+            member_critic(agent.target_critics, index, layout, network)
+            for index in range(agent.critics.num_critics)
+        ).requires_grad_(False)
+        self.log_alpha = agent.log_alpha.detach().clone().requires_grad_(True)
+        self.target_entropy = agent.target_entropy
+        config = agent.config
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
+        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=config.critic_lr)
+        self.temperature_optimizer = torch.optim.Adam([self.log_alpha], lr=config.temperature_lr)
+        self.generator = torch.Generator(agent.device).set_state(agent.generator.get_state())
+
+    def masks(self, flat: torch.Tensor, generator) -> list[list[torch.Tensor | None]]:
+        """Per critic, its masks of each hidden layer for the batch ``flat``."""
+        rate, members = self.network.critic_dropout, len(self.critics)
+        if not rate:
+            return [[None] * len(self.network.hidden_dims)] * members
+        shapes = [(members, flat.shape[0], size) for size in self.network.hidden_dims]
+        layers = [
+            (torch.rand(shape, generator=generator, device=flat.device, dtype=flat.dtype) >= rate)
+            / (1 - rate)
+            for shape in shapes
+        ]
+        return [[layer[index] for layer in layers] for index in range(members)]
+
+    def q_values(self, critics, flat, action, generator) -> torch.Tensor:
+        masks = self.masks(flat, generator)
+        return torch.stack([c.value(c.encoder(flat), action, m) for c, m in zip(critics, masks)])
+
+    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
+        config = self.agent_config
+        alpha = self.log_alpha.detach().exp()
+        with torch.no_grad():
+            next_action, next_log_prob = self.actor.sample(batch.next_obs, self.generator)
+            next_q = (
+                self.q_values(self.target_critics, batch.next_obs, next_action, self.generator)
+                .min(dim=0)
+                .values
+            )
+            if config.backup_entropy:
+                next_q = next_q - alpha * next_log_prob
+            target = batch.reward + config.gamma * batch.discount * next_q
+        qs = self.q_values(self.critics, batch.obs, batch.action, self.generator)
+        critic_loss = (qs - target).square().mean()
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_optimizer.step()
+        with torch.no_grad():
+            for target_p, p in zip(self.target_critics.parameters(), self.critics.parameters()):
+                target_p.lerp_(p, config.tau)
+
+        with torch.no_grad():
+            features = [c.encoder(batch.obs) for c in self.critics]
+        action, log_prob = self.actor.sample(batch.obs, self.generator)
+        self.critics.requires_grad_(False)
+        masks = self.masks(batch.obs, self.generator)
+        q = torch.stack(
+            [c.value(f, action, m) for c, f, m in zip(self.critics, features, masks)]
+        ).mean(dim=0)
+        self.critics.requires_grad_(True)
+        actor_loss = (alpha * log_prob - q).mean()
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_optimizer.step()
+
+        entropy = -log_prob.detach().mean()
+        temperature_loss = self.log_alpha.exp() * (entropy - self.target_entropy)
+        self.temperature_optimizer.zero_grad(set_to_none=True)
+        temperature_loss.backward()
+        self.temperature_optimizer.step()
+        return {"critic_loss": critic_loss.detach(), "actor_loss": actor_loss.detach()}
+
+
+def member_critic(ensemble, index, layout, network) -> ReferenceCritic:
+    """Member ``index`` of a CriticEnsemble as a ReferenceCritic (nn.Linear keeps W as (out,
+    in), the ensemble (members, in, out))."""
+    with torch.random.fork_rng(devices=[]):
+        critic = ReferenceCritic(layout, network, ACTION_DIM).to(ensemble.head.weight)
+    with torch.no_grad():
+        layers = [*zip(critic.linears, ensemble.linears), (critic.head, ensemble.head)]
+        for linear, stacked in layers:
+            linear.weight.copy_(stacked.weight[index].T)
+            linear.bias.copy_(stacked.bias[index, 0])
+        if network.critic_layer_norm:
+            for norm, scale, shift in zip(
+                critic.norms, ensemble.norm_scales, ensemble.norm_shifts
+            ):
+                norm.weight.copy_(scale[index, 0])
+                norm.bias.copy_(shift[index, 0])
+        if ensemble.recurrent is not None:
+            rnn = critic.encoder.sequence.rnn
+            rnn.weight_ih_l0.copy_(ensemble.recurrent.input.weight[index].T)
+            rnn.bias_ih_l0.copy_(ensemble.recurrent.input.bias[index, 0])
+            rnn.weight_hh_l0.copy_(ensemble.recurrent.hidden.weight[index].T)
+            rnn.bias_hh_l0.copy_(ensemble.recurrent.hidden.bias[index, 0])
+        if ensemble.attention is not None:
+            critic.encoder.load_state_dict(ensemble.attention[index].state_dict())
+    return critic
 
 
 def synthetic_observations(layout: ObservationLayout, count: int, rng) -> np.ndarray:
@@ -44,35 +195,57 @@ def synthetic_observations(layout: ObservationLayout, count: int, rng) -> np.nda
     return obs
 
 
-def updates_per_second(layout, encoder: str, device: torch.device, seconds: float) -> float:
-    """DroQ updates per second on one fixed batch of 256."""
-    rng = np.random.default_rng(0)
-    agent = DroQ(layout, ACTION_DIM, NetworkConfig(encoder=encoder), DroQConfig(), 0, device)
-    batch = agent.batch(
+def synthetic_batch(agent: DroQ, layout: ObservationLayout, size: int, seed: int = 0) -> Batch:
+    """A batch of synthetic transitions on the agent's device."""
+    rng = np.random.default_rng(seed)
+    return agent.batch(
         {
-            "obs": synthetic_observations(layout, BATCH, rng),
-            "next_obs": synthetic_observations(layout, BATCH, rng),
-            "action": rng.uniform(-1, 1, (BATCH, ACTION_DIM)).astype(np.float32),
-            "reward": rng.random(BATCH).astype(np.float32),
-            "discount": np.ones(BATCH, np.float32),
+            "obs": synthetic_observations(layout, size, rng),
+            "next_obs": synthetic_observations(layout, size, rng),
+            "action": rng.uniform(-1, 1, (size, ACTION_DIM)).astype(np.float32),
+            "reward": rng.random(size).astype(np.float32),
+            "discount": np.ones(size, np.float32),
         }
     )
+
+
+def timed_rates(updates: dict[str, Callable[[], object]], seconds: float, device) -> dict:
+    """Updates/s of each callable, run in turns of SLICE_SECONDS for ``seconds`` each."""
 
     def sync():
         if device.type == "cuda":
             torch.cuda.synchronize(device)
 
-    for _ in range(3):
-        agent.update(batch)
-    sync()
-    count, start = 0, time.perf_counter()
-    while count < 3 or time.perf_counter() - start < seconds:
-        agent.update(batch)
-        count += 1
-        if device.type == "cuda" and count % 20 == 0:
+    counts, spent = dict.fromkeys(updates, 0), dict.fromkeys(updates, 0.0)
+    for update in updates.values():
+        for _ in range(2):  # warm-up: allocator, lazy inits
+            update()
+    while min(spent.values()) < seconds:
+        for name, update in updates.items():
             sync()
-    sync()
-    return count / (time.perf_counter() - start)
+            start = time.perf_counter()
+            while True:
+                update()
+                counts[name] += 1
+                if time.perf_counter() - start >= SLICE_SECONDS:
+                    break
+            sync()
+            spent[name] += time.perf_counter() - start
+    return {name: counts[name] / spent[name] for name in updates}
+
+
+def update_rates(layout, device: torch.device, seconds: float, references: bool) -> dict:
+    """{encoder: updates/s} of the package's update, and {"reference_" + encoder: ...}."""
+    updates = {}
+    for encoder in ENCODERS:
+        network = NetworkConfig(encoder=encoder)
+        agent = DroQ(layout, ACTION_DIM, network, DroQConfig(), 0, device)
+        batch = synthetic_batch(agent, layout, BATCH)
+        updates[encoder] = lambda agent=agent, batch=batch: agent.update([batch])
+        if references and encoder in REFERENCE_ENCODERS:
+            reference = ReferenceDroQ(agent, network, layout)
+            updates[f"reference_{encoder}"] = lambda r=reference, batch=batch: r.update(batch)
+    return timed_rates(updates, seconds, device)
 
 
 def inference_latency_ms(layout, encoder: str, calls: int = 2000) -> tuple[float, float]:
@@ -110,35 +283,36 @@ def main(argv=None) -> int:
     """Measures, prints and writes the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", required=True, help="write the figures here")
-    parser.add_argument("--seconds", type=float, default=3.0, help="timing per encoder")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
+    parser.add_argument("--seconds", type=float, default=3.0, help="timing per configuration")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     args = parser.parse_args(argv)
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads)
     layout = ObservationLayout.from_sizes(PIANO_SIZES)
-    devices = [torch.device("cpu")]
-    if torch.cuda.is_available():
-        devices.append(torch.device("cuda"))
+    cpu = torch.device("cpu")
+    rates = update_rates(layout, cpu, args.seconds, references=True)
     result = {
-        "batch_size": BATCH,
-        "observation_size": layout.size,
-        "cpu": platform.processor() or platform.machine(),
-        "torch_threads": torch.get_num_threads(),
+        "updates_per_s": {e: rates[e] for e in ENCODERS},
+        "reference_updates_per_s": {e: rates[f"reference_{e}"] for e in REFERENCE_ENCODERS},
+        "mlp_speedup": rates["mlp"] / rates["reference_mlp"],
+        "rnn_speedup": rates["rnn"] / rates["reference_rnn"],
+        "rnn_over_mlp": rates["rnn"] / rates["mlp"],
     }
-    for device in devices:
-        rates = {e: updates_per_second(layout, e, device, args.seconds) for e in ENCODERS}
-        suffix = "" if device.type == "cpu" else "_cuda"
-        result["updates_per_s" + suffix] = rates
-        result["rnn_over_mlp" + suffix] = rates["rnn"] / rates["mlp"]
-        if device.type == "cuda":
-            result["gpu"] = torch.cuda.get_device_name(device)
-        print(device, {e: round(r, 2) for e, r in rates.items()}, file=sys.stderr)
-    p50, p99 = inference_latency_ms(layout, "rnn")
-    result["inference_p50_ms"], result["inference_p99_ms"] = p50, p99
-    result["inference_p99_ms_mlp"] = inference_latency_ms(layout, "mlp")[1]
-    sizes = replay_bytes(layout)
-    result["replay_bytes_per_transition"] = sizes["per_transition"]
-    result["replay_row_bytes"] = sizes["row"]
+    if torch.cuda.is_available():
+        cuda = torch.device("cuda")
+        result["updates_per_s_cuda"] = update_rates(layout, cuda, args.seconds, references=False)
+        result["rnn_over_mlp_cuda"] = (
+            result["updates_per_s_cuda"]["rnn"] / result["updates_per_s_cuda"]["mlp"]
+        )
+        result["gpu"] = torch.cuda.get_device_name(cuda)
+    result["inference_p50_ms"], result["inference_p99_ms"] = inference_latency_ms(layout, "rnn")
+    result["replay_bytes_per_transition"] = replay_bytes(layout)["per_transition"]
+    result.update(
+        batch_size=BATCH,
+        observation_size=layout.size,
+        cpu=platform.processor() or platform.machine(),
+        torch_threads=torch.get_num_threads(),
+        seconds_per_configuration=args.seconds,
+    )
     text = json.dumps(result, indent=2)
     print(text)
     with open(args.json, "w") as file:

@@ -232,17 +232,23 @@ class DroQ:
         critic_loss, q = self.update_critics(batch)
         return {"critic_loss": critic_loss, "q": q, "bc_loss": self.bc_update(batch)}
 
+    @torch.no_grad()
+    def critic_target(
+        self, batch: Batch, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """r + γ·d·(min_i Q'_i(s', a') − α·log π(a'|s')), a' ~ π(s'), (B,); d is 0 after a
+        termination and 1 after a truncation (which bootstraps)."""
+        next_action, next_log_prob = self.actor.sample(batch.next_obs, generator)
+        next_q = self.target_critics(batch.next_obs, next_action, generator).min(dim=0).values
+        if self.config.backup_entropy:
+            next_q = next_q - self.log_alpha.exp() * next_log_prob
+        return batch.reward + self.config.gamma * batch.discount * next_q
+
     def critic_loss(
         self, batch: Batch, generator: torch.Generator | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """(loss, mean Q): the critics' squared error against the soft target on ``batch``."""
-        alpha = self.log_alpha.detach().exp()
-        with torch.no_grad():
-            next_action, next_log_prob = self.actor.sample(batch.next_obs, generator)
-            next_q = self.target_critics(batch.next_obs, next_action, generator).min(dim=0).values
-            if self.config.backup_entropy:
-                next_q = next_q - alpha * next_log_prob
-            target = batch.reward + self.config.gamma * batch.discount * next_q
+        target = self.critic_target(batch, generator)
         qs = self.critics(batch.obs, batch.action, generator)
         return (qs - target).square().mean(), qs.detach().mean()
 

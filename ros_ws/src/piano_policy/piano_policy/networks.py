@@ -28,7 +28,7 @@ from piano_policy.layout import GOAL, LayoutError, ObservationLayout
 Encoder = Literal["mlp", "rnn", "gru", "lstm", "attention"]
 Activation = Literal["relu", "gelu"]
 _RECURRENT = {"rnn": nn.RNN, "gru": nn.GRU, "lstm": nn.LSTM}
-_ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU}
+ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU}
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ class NetworkConfig:
     def __post_init__(self):
         if self.encoder not in ("mlp", *_RECURRENT, "attention"):
             raise ConfigError(f"unknown encoder {self.encoder!r}")
-        if self.activation not in _ACTIVATIONS:
+        if self.activation not in ACTIVATIONS:
             raise ConfigError(f"unknown activation {self.activation!r}")
         sizes = (*self.hidden_dims, self.recurrent_size, self.attention_size)
         if not self.hidden_dims or min(sizes) < 1:
@@ -177,7 +177,7 @@ class Actor(nn.Module):
         self.encoder = ObservationEncoder(layout, config)
         layers, width = [], self.encoder.out_size
         for size in config.hidden_dims:
-            layers += [nn.Linear(width, size), _ACTIVATIONS[config.activation]()]
+            layers += [nn.Linear(width, size), ACTIVATIONS[config.activation]()]
             width = size
         self.trunk = nn.Sequential(*layers)
         self.mean = nn.Linear(width, action_dim)
@@ -309,7 +309,7 @@ class CriticEnsemble(nn.Module):
                 torch.zeros(members, 1, size) for size in config.hidden_dims
             )
         self.layer_norm = config.critic_layer_norm
-        self.activation = _ACTIVATIONS[config.activation]()
+        self.activation = ACTIVATIONS[config.activation]()
         self.head = StackedLinear(members, width, 1)
 
     def features(self, flat: torch.Tensor) -> torch.Tensor:

@@ -1,12 +1,15 @@
+import importlib.util
 import io
 import math
+from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pytest
 import torch
 
 from piano_policy.config import ConfigError
-from piano_policy.droq import DroQ, DroQConfig
+from piano_policy.droq import Batch, DroQ, DroQConfig
 from piano_policy.replay import ReplayBuffer
 
 
@@ -141,3 +144,96 @@ def test_bc_weight_pulls_the_actor_to_the_demonstrated_rows_only_when_set(
     assert clone_error(100.0, 0) == plain  # no demonstration rows: plain DroQ
     with pytest.raises(ConfigError, match="bc_weight"):
         DroQConfig(bc_weight=-1.0)
+
+
+def test_the_critic_target_is_the_entropy_backed_minimum_discounted_by_termination_only(
+    layout, small_network, observations
+):
+    agent = agent_of(layout, small_network("mlp", critic_dropout=0.0), gamma=0.9)
+    with torch.no_grad():
+        agent.log_alpha.fill_(math.log(0.5))
+        for parameter in agent.target_critics.parameters():  # Q'_i = its head's bias
+            parameter.zero_()
+        agent.target_critics.head.bias[:, 0, 0] = torch.tensor([3.0, -1.0])
+    obs = torch.from_numpy(observations(layout, 8, seed=4))
+    batch = Batch(
+        obs=obs[:4],
+        action=torch.zeros(4, 45),
+        reward=torch.tensor([1.0, 2.0, 3.0, 4.0]),
+        discount=torch.tensor([1.0, 1.0, 0.0, 0.0]),  # truncated (bootstraps), terminated
+        next_obs=obs[4:],
+    )
+    state = agent.generator.get_state()
+    target = agent.critic_target(batch, torch.Generator().set_state(state))
+    with torch.no_grad():
+        _, log_prob = agent.actor.sample(batch.next_obs, torch.Generator().set_state(state))
+    expected = [
+        r + 0.9 * d * (-1.0 - 0.5 * lp)
+        for r, d, lp in zip([1, 2, 3, 4], [1, 1, 0, 0], log_prob.tolist())
+    ]
+    assert target.tolist() == pytest.approx(expected, rel=1e-6)
+    assert target[2:].tolist() == [3.0, 4.0]
+
+
+def test_a_utd_ratio_of_three_makes_three_critic_steps_and_one_actor_and_temperature_step(
+    layout, small_network, observations
+):
+    agent = agent_of(layout, small_network("rnn"), utd_ratio=3)
+    replay, rng = filled_replay(layout, observations), np.random.default_rng(0)
+    batches = [agent.batch(vars(replay.sample(32, rng))) for _ in range(3)]
+    steps = {}
+    for name in ("critic_optimizer", "actor_optimizer", "temperature_optimizer"):
+        optimizer = getattr(agent, name)
+        optimizer.step = mock.Mock(wraps=optimizer.step)
+        steps[name] = optimizer.step
+    agent.update(batches)
+    assert [step.call_count for step in steps.values()] == [3, 1, 1]
+    with pytest.raises(ValueError, match="utd_ratio 3"):
+        agent.update(batches[:1])
+
+
+def _reference_bench():
+    path = Path(__file__).resolve().parents[4] / "bench" / "learner_throughput.py"
+    if not path.is_file():
+        pytest.skip("bench/learner_throughput.py is not in this tree")
+    spec = importlib.util.spec_from_file_location("learner_throughput", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("encoder", ["mlp", "rnn", "gru", "lstm", "attention"])
+def test_one_update_equals_the_reference_update_of_separate_critics(
+    layout, encoder, small_network, observations
+):
+    # float64, so the comparison sees the algorithm and not float32 rounding, which Adam's
+    # first step amplifies for gradients near its eps
+    bench = _reference_bench()
+    network = small_network(encoder)
+    agent = agent_of(layout, network)
+    for module in (agent.actor, agent.critics, agent.target_critics):
+        module.double()
+    agent.log_alpha.data = agent.log_alpha.data.double()
+    reference = bench.ReferenceDroQ(agent, network, layout)
+    replay = filled_replay(layout, observations)
+    rows = vars(replay.sample(32, np.random.default_rng(2)))
+    batch = agent.batch({name: value.astype(np.float64) for name, value in rows.items()})
+    ours, theirs = agent.update([batch]), reference.update(batch)
+    assert ours["critic_loss"].item() == pytest.approx(theirs["critic_loss"].item(), abs=1e-6)
+    assert ours["actor_loss"].item() == pytest.approx(theirs["actor_loss"].item(), abs=1e-6)
+    pairs = list(zip(agent.actor.parameters(), reference.actor.parameters()))
+    for ensemble, members in ((agent.critics, reference.critics),
+                              (agent.target_critics, reference.target_critics)):  # fmt: skip
+        for index, member in enumerate(members):
+            unstacked = bench.member_critic(ensemble, index, layout, network)
+            pairs += zip(unstacked.parameters(), member.parameters())
+    assert max((ours - theirs).abs().max().item() for ours, theirs in pairs) < 1e-6
+    assert agent.log_alpha.item() == pytest.approx(reference.log_alpha.item(), abs=1e-9)
+
+
+def test_a_learner_state_of_per_critic_modules_is_refused(layout, small_network):
+    agent = agent_of(layout, small_network("mlp"))
+    state = agent.state_dict()
+    del state["critic_layout"]
+    with pytest.raises(ValueError, match="one module per critic"):
+        agent.load_state_dict(state)
