@@ -229,10 +229,51 @@ class StackedLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
+class _ElmanRecurrence(torch.autograd.Function):
+    """The final h_T of h_t = tanh(x_t·W_x + b + h_{t-1}·W_h), h_0 = 0, for all members at once.
+
+    Forward and backward write each step's state in place, where autograd would allocate and
+    copy several tensors per step; the first step skips h_0·W_h (0).
+    """
+
+    @staticmethod
+    def forward(ctx, frames, input_weight, bias, hidden_weight):
+        """frames (T, B, F) that every member reads; weights (members, in, H); bias
+        (members, 1, H). Returns h_T (members, B, H)."""
+        members, steps = input_weight.shape[0], frames.shape[0]
+        hidden = frames.new_empty(steps, members, frames.shape[1], hidden_weight.shape[-1])
+        for step in range(steps):
+            x = frames[step].expand(members, *frames.shape[1:])
+            pre = torch.baddbmm(bias, x, input_weight)
+            if step:
+                pre.baddbmm_(hidden[step - 1], hidden_weight)
+            torch.tanh(pre, out=hidden[step])
+        ctx.save_for_backward(frames, input_weight, hidden_weight, hidden)
+        return hidden[-1]
+
+    @staticmethod
+    def backward(ctx, grad_last):
+        frames, input_weight, hidden_weight, hidden = ctx.saved_tensors
+        members = input_weight.shape[0]
+        grad_input, grad_hidden = torch.zeros_like(input_weight), torch.zeros_like(hidden_weight)
+        grad_bias = grad_last.new_zeros(members, 1, hidden.shape[-1])
+        carried = grad_last
+        for step in reversed(range(frames.shape[0])):
+            grad = carried * (1.0 - hidden[step].square())
+            grad_bias += grad.sum(dim=1, keepdim=True)
+            x = frames[step].expand(members, *frames.shape[1:])
+            grad_input.baddbmm_(x.transpose(1, 2), grad)
+            if step:
+                grad_hidden.baddbmm_(hidden[step - 1].transpose(1, 2), grad)
+                carried = torch.bmm(grad, hidden_weight.transpose(1, 2))
+        return None, grad_input, grad_bias, grad_hidden
+
+
 class RecurrentEnsemble(nn.Module):
     """``members`` independent RNN, GRU or LSTM encoders (torch's cell equations and gate
     order) run as one: the input projection of every frame in one batched product, then one
-    batched product per frame. Returns the final hidden states (members, B, H)."""
+    batched product per frame (none for the first, whose previous state is 0). Returns the
+    final hidden states (members, B, H)."""
 
     GATES = {"rnn": 1, "gru": 3, "lstm": 4}
 
@@ -246,24 +287,33 @@ class RecurrentEnsemble(nn.Module):
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         batch, steps, _ = frames.shape
-        projected = self.input(frames.reshape(batch * steps, -1)).unflatten(1, (batch, steps))
-        hidden = frames.new_zeros(projected.shape[0], batch, self.out_size)
-        cell = torch.zeros_like(hidden)
-        for step in range(steps):
-            x, h = projected[:, :, step], self.hidden(hidden)
-            if self.cell == "rnn":
-                hidden = torch.tanh(x + h)
-            elif self.cell == "gru":
+        # GRU's hidden bias is inside its reset gate's product; the others' joins the input's
+        bias = self.input.bias if self.cell == "gru" else self.input.bias + self.hidden.bias
+        if self.cell == "rnn":
+            return _ElmanRecurrence.apply(
+                frames.transpose(0, 1), self.input.weight, bias, self.hidden.weight
+            )
+        time_major = frames.transpose(0, 1).reshape(steps * batch, -1)
+        time_major = time_major.expand(self.hidden.weight.shape[0], *time_major.shape)
+        projected = torch.baddbmm(bias, time_major, self.input.weight).unflatten(1, (steps, batch))
+        hidden = cell = None
+        for x in projected.unbind(1):
+            if self.cell == "gru":
+                h = self.hidden.bias if hidden is None else self.hidden(hidden)
                 x_reset, x_update, x_new = x.chunk(3, dim=-1)
                 h_reset, h_update, h_new = h.chunk(3, dim=-1)
                 update = torch.sigmoid(x_update + h_update)
                 new = torch.tanh(x_new + torch.sigmoid(x_reset + h_reset) * h_new)
-                hidden = torch.lerp(new, hidden, update)  # (1 - z)·n + z·h
-            else:
-                gate_in, gate_forget, gate_cell, gate_out = (x + h).chunk(4, dim=-1)
-                cell = torch.sigmoid(gate_forget) * cell + torch.sigmoid(gate_in) * torch.tanh(
-                    gate_cell
+                # (1 - z)·n + z·h, h_0 = 0
+                hidden = (
+                    new * (1.0 - update) if hidden is None else torch.lerp(new, hidden, update)
                 )
+            else:
+                if hidden is not None:
+                    x = torch.baddbmm(x, hidden, self.hidden.weight)
+                gate_in, gate_forget, gate_cell, gate_out = x.chunk(4, dim=-1)
+                new = torch.sigmoid(gate_in) * torch.tanh(gate_cell)
+                cell = new if cell is None else torch.sigmoid(gate_forget) * cell + new
                 hidden = torch.sigmoid(gate_out) * torch.tanh(cell)
         return hidden
 
@@ -330,11 +380,19 @@ class CriticEnsemble(nn.Module):
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
         """Q (members, B) from the features and the action; dropout masks from ``generator``."""
-        if features.dim() == 3:
-            action = action.expand(self.num_critics, *action.shape)
-        x = torch.cat((features, action), dim=-1)
+        members = self.num_critics
+        if features.dim() == 2:
+            features = features.expand(members, *features.shape)
+        first = self.linears[0]
+        weight_features, weight_action = first.weight.split(
+            (features.shape[-1], action.shape[-1]), dim=1
+        )
+        # the action's product apart: the actor step differentiates through it alone
+        x = torch.baddbmm(first.bias, features, weight_features)
+        x = torch.baddbmm(x, action.expand(members, *action.shape), weight_action)
         for index, linear in enumerate(self.linears):
-            x = linear(x)
+            if index:
+                x = linear(x)
             if self.training and self.dropout:
                 keep = torch.rand(x.shape, generator=generator, device=x.device, dtype=x.dtype)
                 x = x * (keep >= self.dropout) / (1.0 - self.dropout)

@@ -8,6 +8,7 @@ from piano_policy.config import ConfigError
 from piano_policy.layout import LayoutError, ObservationLayout
 from piano_policy.networks import (
     NetworkConfig,
+    RecurrentEnsemble,
     StackedLinear,
     build_actor,
     build_critics,
@@ -139,3 +140,36 @@ def test_same_generator_seed_gives_the_same_weights_whatever_the_global_rng(layo
     second = build_actor(layout, small_network("gru"), 45, torch.Generator().manual_seed(5))
     for a, b in zip(first.state_dict().values(), second.state_dict().values()):
         assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("cell", ["rnn", "gru", "lstm"])
+def test_a_recurrent_ensemble_member_is_torch_s_cell_in_value_and_gradient(cell):
+    torch.manual_seed(0)
+    ensemble = RecurrentEnsemble(cell, 2, 7, 5).double()
+    for parameter in ensemble.parameters():
+        torch.nn.init.normal_(parameter, std=0.5)
+    frames = torch.randn(3, 4, 7, dtype=torch.float64)
+    weights = torch.randn(2, 3, 5, dtype=torch.float64)
+    (ensemble(frames) * weights).sum().backward()
+    for index in range(2):
+        member = {"rnn": torch.nn.RNN, "gru": torch.nn.GRU, "lstm": torch.nn.LSTM}[cell](
+            7, 5, batch_first=True
+        ).double()
+        with torch.no_grad():
+            member.weight_ih_l0.copy_(ensemble.input.weight[index].T)
+            member.bias_ih_l0.copy_(ensemble.input.bias[index, 0])
+            member.weight_hh_l0.copy_(ensemble.hidden.weight[index].T)
+            member.bias_hh_l0.copy_(ensemble.hidden.bias[index, 0])
+        hidden = member(frames)[1]
+        hidden = hidden[0] if cell == "lstm" else hidden
+        (hidden[-1] * weights[index]).sum().backward()
+        pairs = [
+            (member.weight_ih_l0.grad, ensemble.input.weight.grad[index].T),
+            (member.bias_ih_l0.grad, ensemble.input.bias.grad[index, 0]),
+            (member.weight_hh_l0.grad, ensemble.hidden.weight.grad[index].T),
+            (member.bias_hh_l0.grad, ensemble.hidden.bias.grad[index, 0]),
+        ]
+        with torch.no_grad():
+            assert torch.allclose(ensemble(frames)[index], hidden[-1], atol=1e-12)
+        for theirs, ours in pairs:
+            assert torch.allclose(ours, theirs, atol=1e-10)
