@@ -58,29 +58,28 @@ class ReferenceCritic(nn.Module):
             width = size
         self.activation = ACTIVATIONS[config.activation]()
         self.head = nn.Linear(width, 1)
+        self.rate = config.critic_dropout
 
-    def value(self, features, action, masks: list[torch.Tensor | None]) -> torch.Tensor:
-        """Q (B,); ``masks`` scale each hidden layer's output (None: no dropout)."""
+    def value(self, features, action, generator) -> torch.Tensor:
+        """Q (B,); dropout masks drawn from ``generator``, one uniform per element."""
         x = torch.cat((features, action), dim=1)
-        for linear, norm, mask in zip(self.linears, self.norms, masks):
+        for linear, norm in zip(self.linears, self.norms):
             x = linear(x)
-            if mask is not None:
-                x = x * mask
+            if self.rate:
+                keep = torch.rand(x.shape, generator=generator, device=x.device, dtype=x.dtype)
+                x = x * (keep >= self.rate) / (1.0 - self.rate)
             x = self.activation(norm(x))
         return self.head(x).squeeze(-1)
 
 
 class ReferenceDroQ:
     """The reference update (utd 1, no behaviour cloning), with a copy of ``agent``'s weights,
-    temperature and generator state, so both start from the same numbers.
-
-    Its dropout masks come from the generator in the ensemble's order (per layer, all critics
-    at once) and are the same test as the ensemble's, so one update of each on the same batch
-    gives the same result.
+    temperature and generator state, so both start from the same numbers: without dropout
+    they make the same updates (with it, the ensemble draws its masks another way).
     """
 
     def __init__(self, agent: DroQ, network: NetworkConfig, layout: ObservationLayout):
-        self.agent_config, self.network = agent.config, network
+        self.config = agent.config
         self.actor = copy.deepcopy(agent.actor)
         self.critics = nn.ModuleList(
             member_critic(agent.critics, index, layout, network)
@@ -98,37 +97,21 @@ class ReferenceDroQ:
         self.temperature_optimizer = torch.optim.Adam([self.log_alpha], lr=config.temperature_lr)
         self.generator = torch.Generator(agent.device).set_state(agent.generator.get_state())
 
-    def masks(self, flat: torch.Tensor, generator) -> list[list[torch.Tensor | None]]:
-        """Per critic, its masks of each hidden layer for the batch ``flat``."""
-        rate, members = self.network.critic_dropout, len(self.critics)
-        if not rate:
-            return [[None] * len(self.network.hidden_dims)] * members
-        shapes = [(members, flat.shape[0], size) for size in self.network.hidden_dims]
-        layers = [
-            (torch.rand(shape, generator=generator, device=flat.device, dtype=flat.dtype) >= rate)
-            / (1 - rate)
-            for shape in shapes
-        ]
-        return [[layer[index] for layer in layers] for index in range(members)]
-
-    def q_values(self, critics, flat, action, generator) -> torch.Tensor:
-        masks = self.masks(flat, generator)
-        return torch.stack([c.value(c.encoder(flat), action, m) for c, m in zip(critics, masks)])
-
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
-        config = self.agent_config
+        config, generator = self.config, self.generator
         alpha = self.log_alpha.detach().exp()
         with torch.no_grad():
-            next_action, next_log_prob = self.actor.sample(batch.next_obs, self.generator)
-            next_q = (
-                self.q_values(self.target_critics, batch.next_obs, next_action, self.generator)
-                .min(dim=0)
-                .values
-            )
+            next_action, next_log_prob = self.actor.sample(batch.next_obs, generator)
+            next_q = torch.stack(
+                [c.value(c.encoder(batch.next_obs), next_action, generator)
+                 for c in self.target_critics]
+            ).min(dim=0).values  # fmt: skip
             if config.backup_entropy:
                 next_q = next_q - alpha * next_log_prob
             target = batch.reward + config.gamma * batch.discount * next_q
-        qs = self.q_values(self.critics, batch.obs, batch.action, self.generator)
+        qs = torch.stack(
+            [c.value(c.encoder(batch.obs), batch.action, generator) for c in self.critics]
+        )
         critic_loss = (qs - target).square().mean()
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
@@ -139,14 +122,11 @@ class ReferenceDroQ:
 
         with torch.no_grad():
             features = [c.encoder(batch.obs) for c in self.critics]
-        action, log_prob = self.actor.sample(batch.obs, self.generator)
+        action, log_prob = self.actor.sample(batch.obs, generator)
         self.critics.requires_grad_(False)
-        masks = self.masks(batch.obs, self.generator)
-        q = torch.stack(
-            [c.value(f, action, m) for c, f, m in zip(self.critics, features, masks)]
-        ).mean(dim=0)
+        q = torch.stack([c.value(f, action, generator) for c, f in zip(self.critics, features)])
         self.critics.requires_grad_(True)
-        actor_loss = (alpha * log_prob - q).mean()
+        actor_loss = (alpha * log_prob - q.mean(dim=0)).mean()
         self.actor_optimizer.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_optimizer.step()

@@ -213,6 +213,31 @@ class Actor(nn.Module):
         return torch.tanh(self(flat)[0])
 
 
+def dropout_mask(like: torch.Tensor, rate: float, generator: torch.Generator | None):
+    """A dropout mask of ``like``'s shape: 0 with probability ``rate``, else 1 / (1 − rate).
+
+    On the CPU, where drawing one number per element is a tenth of a DroQ update at rate 0.01,
+    the dropped positions come from the geometric gaps between them (inverse CDF), about
+    rate·n draws for the same Bernoulli distribution; on other devices, one uniform each.
+    """
+    if like.device.type != "cpu":
+        keep = torch.rand(like.shape, generator=generator, device=like.device, dtype=like.dtype)
+        return (keep >= rate).to(like.dtype) / (1.0 - rate)
+    size, expected = like.numel(), like.numel() * rate
+    dropped, last = [], -1
+    while last < size:
+        count = int(expected + 6.0 * math.sqrt(expected)) + 16  # rarely more than one round
+        uniform = torch.rand(count, generator=generator, dtype=torch.float64)
+        gaps = torch.floor(torch.log(uniform) / math.log1p(-rate)) + 1  # P(k) = (1−p)^(k−1)·p
+        positions = last + torch.cumsum(gaps.clamp_(max=size + 1), dim=0).long()
+        dropped.append(positions)
+        last = int(positions[-1])
+    mask = torch.full((size,), 1.0 / (1.0 - rate), dtype=like.dtype)
+    positions = torch.cat(dropped)
+    mask[positions[positions < size]] = 0.0
+    return mask.view(like.shape)
+
+
 class StackedLinear(nn.Module):
     """One Linear layer of each of ``members`` networks: weight (members, in, out), bias
     (members, 1, out), applied to all members with one batched product."""
@@ -394,8 +419,7 @@ class CriticEnsemble(nn.Module):
             if index:
                 x = linear(x)
             if self.training and self.dropout:
-                keep = torch.rand(x.shape, generator=generator, device=x.device, dtype=x.dtype)
-                x = x * (keep >= self.dropout) / (1.0 - self.dropout)
+                x = x * dropout_mask(x, self.dropout, generator)
             if self.layer_norm:
                 x = torch.addcmul(
                     self.norm_shifts[index],

@@ -209,7 +209,7 @@ def test_one_update_equals_the_reference_update_of_separate_critics(
     # float64, so the comparison sees the algorithm and not float32 rounding, which Adam's
     # first step amplifies for gradients near its eps
     bench = _reference_bench()
-    network = small_network(encoder)
+    network = small_network(encoder, critic_dropout=0.0)  # the ensemble draws masks its own way
     agent = agent_of(layout, network)
     for module in (agent.actor, agent.critics, agent.target_critics):
         module.double()

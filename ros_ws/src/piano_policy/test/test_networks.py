@@ -12,6 +12,7 @@ from piano_policy.networks import (
     StackedLinear,
     build_actor,
     build_critics,
+    dropout_mask,
     split,
 )
 
@@ -173,3 +174,16 @@ def test_a_recurrent_ensemble_member_is_torch_s_cell_in_value_and_gradient(cell)
             assert torch.allclose(ensemble(frames)[index], hidden[-1], atol=1e-12)
         for theirs, ours in pairs:
             assert torch.allclose(ours, theirs, atol=1e-10)
+
+
+def test_dropout_masks_drop_each_element_independently_at_the_rate_and_rescale_the_rest():
+    generator = torch.Generator().manual_seed(0)
+    masks = torch.stack([dropout_mask(torch.zeros(2, 300), 0.3, generator) for _ in range(4000)])
+    assert masks.unique().tolist() == pytest.approx([0.0, 1 / 0.7])
+    dropped = (masks == 0).double().flatten(1)
+    # each position: 4000 Bernoulli(0.3) draws, sd 0.0072; 600 positions stay within 5 sd
+    assert (dropped.mean(dim=0) - 0.3).abs().max() < 0.036
+    assert torch.corrcoef(dropped[:, :50].T).fill_diagonal_(0).abs().max() < 0.08
+    small = torch.stack([dropout_mask(torch.zeros(256, 256), 0.01, generator) for _ in range(20)])
+    assert (small == 0).double().mean().item() == pytest.approx(0.01, rel=0.05)
+    assert small.mean().item() == pytest.approx(1.0, abs=0.002)
