@@ -518,6 +518,11 @@ def parse_config(argv=None) -> tuple[TrainConfig, dict | None]:
         saved = from_dict(TrainConfig, payload["training"]["config"])
     except (KeyError, TypeError) as error:
         raise CheckpointError(f"{last} is not a training checkpoint ({error})") from None
+    except ConfigError as error:  # e.g. updates_per_step, before utd_ratio and stacked critics
+        raise CheckpointError(
+            f"{last} was saved by another version of train and cannot be resumed ({error}); "
+            "start a new run in another --out (its actor still loads as a policy)"
+        ) from None
     merged = _parse_flags(argv, saved)
     saved_fields, merged_fields = _flat(to_dict(saved)), _flat(to_dict(merged))
     changed = [

@@ -11,10 +11,12 @@ import pytest
 import torch
 
 from piano_policy import checkpoint
+from piano_policy.checkpoint import CheckpointError
+from piano_policy.config import to_dict
 from piano_policy.droq import DroQConfig
 from piano_policy.networks import NetworkConfig
 from piano_policy.policy import Policy
-from piano_policy.train import TrainConfig, main
+from piano_policy.train import TrainConfig, main, parse_config
 
 SMALL = [
     "--hidden-dims",
@@ -189,3 +191,11 @@ def test_bad_flags_fail_with_an_error_naming_the_problem(tmp_path, capsys):
         main(["--encoder", "cnn"])
     assert exit_status.value.code == 2
     assert "invalid choice 'cnn' for argument '--encoder'" in one_line(capsys.readouterr().err)
+
+
+def test_a_checkpoint_of_the_version_before_utd_ratio_is_refused_with_the_reason(tmp_path):
+    config = to_dict(TrainConfig(out=str(tmp_path)))
+    config["droq"]["updates_per_step"] = config["droq"].pop("utd_ratio")
+    checkpoint.save(tmp_path / "checkpoints" / "last.pt", {"training": {"config": config}})
+    with pytest.raises(CheckpointError, match="another version.*updates_per_step"):
+        parse_config(["--out", str(tmp_path), "--resume"])
