@@ -213,7 +213,9 @@ class Actor(nn.Module):
         return torch.tanh(self(flat)[0])
 
 
-def dropout_mask(like: torch.Tensor, rate: float, generator: torch.Generator | None):
+def dropout_mask(
+    like: torch.Tensor, rate: float, generator: torch.Generator | None
+) -> torch.Tensor:
     """A dropout mask of ``like``'s shape: 0 with probability ``rate``, else 1 / (1 − rate).
 
     On the CPU, where drawing one number per element is a tenth of a DroQ update at rate 0.01,
@@ -296,8 +298,9 @@ class _ElmanRecurrence(torch.autograd.Function):
 
 class RecurrentEnsemble(nn.Module):
     """``members`` independent RNN, GRU or LSTM encoders (torch's cell equations and gate
-    order) run as one: the input projection of every frame in one batched product, then one
-    batched product per frame (none for the first, whose previous state is 0). Returns the
+    order) run as one, with one batched product per frame for all members and none for the
+    first frame, whose previous state is 0: the Elman RNN through :class:`_ElmanRecurrence`,
+    the gated cells through autograd after one input projection of every frame. Returns the
     final hidden states (members, B, H)."""
 
     GATES = {"rnn": 1, "gru": 3, "lstm": 4}
