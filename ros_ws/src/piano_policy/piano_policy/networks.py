@@ -6,10 +6,12 @@
 - ``gru``, ``lstm``: the same with a gated cell.
 - ``attention``: a small pre-norm transformer encoder over the frames, mean-pooled.
 
-The actor is a tanh-squashed diagonal Gaussian with a state-dependent log-std; the critic is
+The actor is a tanh-squashed diagonal Gaussian with a state-dependent log-std; a critic is
 Q(s, a) with the action joined after the encoder (to the flat observation for ``mlp``), its
-hidden layers Linear → Dropout → LayerNorm → activation as in DroQ. All Linear, RNN and
-attention projection weights are Xavier-uniform and their biases zero.
+hidden layers Linear → Dropout → LayerNorm → activation as in DroQ. The critics are one
+:class:`CriticEnsemble`: stacked weights, batched matrix products, so the ensemble costs about
+one critic's count of operations. All Linear, RNN and attention projection weights are
+Xavier-uniform and their biases zero.
 """
 
 import math
@@ -26,7 +28,7 @@ from piano_policy.layout import GOAL, LayoutError, ObservationLayout
 Encoder = Literal["mlp", "rnn", "gru", "lstm", "attention"]
 Activation = Literal["relu", "gelu"]
 _RECURRENT = {"rnn": nn.RNN, "gru": nn.GRU, "lstm": nn.LSTM}
-_ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU}
+ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU}
 
 
 @dataclass(frozen=True)
@@ -59,7 +61,7 @@ class NetworkConfig:
     def __post_init__(self):
         if self.encoder not in ("mlp", *_RECURRENT, "attention"):
             raise ConfigError(f"unknown encoder {self.encoder!r}")
-        if self.activation not in _ACTIVATIONS:
+        if self.activation not in ACTIVATIONS:
             raise ConfigError(f"unknown activation {self.activation!r}")
         sizes = (*self.hidden_dims, self.recurrent_size, self.attention_size)
         if not self.hidden_dims or min(sizes) < 1:
@@ -73,20 +75,6 @@ class NetworkConfig:
             raise ConfigError(f"critic_dropout must be in [0, 1), got {self.critic_dropout}")
         if self.log_std_min >= self.log_std_max:
             raise ConfigError("log_std_min must be below log_std_max")
-
-
-class GeneratorDropout(nn.Module):
-    """Dropout whose mask comes from an explicit generator, so updates replay from a seed."""
-
-    def __init__(self, rate: float):
-        super().__init__()
-        self.rate = rate
-
-    def forward(self, x: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        if not self.training or self.rate == 0.0:
-            return x
-        keep = torch.rand(x.shape, generator=generator, device=x.device, dtype=x.dtype)
-        return x * (keep >= self.rate) / (1.0 - self.rate)
 
 
 class RecurrentEncoder(nn.Module):
@@ -142,11 +130,7 @@ class ObservationEncoder(nn.Module):
             self.sequence = None
             self.out_size = layout.size
             return
-        if not layout.has_goal:
-            raise ConfigError(
-                f"encoder {config.encoder!r} reads the goal window, but the observation has no "
-                f"'goal' part ({layout.describe()}); use --encoder mlp"
-            )
+        _check_goal(layout, config)
         if config.encoder == "attention":
             self.sequence = AttentionEncoder(layout.frame_size, layout.num_frames, config)
         else:
@@ -160,6 +144,14 @@ class ObservationEncoder(nn.Module):
             return flat
         frames, static = split(self.layout, flat)
         return torch.cat((self.sequence(frames), static), dim=1)
+
+
+def _check_goal(layout: ObservationLayout, config: NetworkConfig) -> None:
+    if not layout.has_goal:
+        raise ConfigError(
+            f"encoder {config.encoder!r} reads the goal window, but the observation has no "
+            f"'goal' part ({layout.describe()}); use --encoder mlp"
+        )
 
 
 def split(layout: ObservationLayout, flat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -185,7 +177,7 @@ class Actor(nn.Module):
         self.encoder = ObservationEncoder(layout, config)
         layers, width = [], self.encoder.out_size
         for size in config.hidden_dims:
-            layers += [nn.Linear(width, size), _ACTIVATIONS[config.activation]()]
+            layers += [nn.Linear(width, size), ACTIVATIONS[config.activation]()]
             width = size
         self.trunk = nn.Sequential(*layers)
         self.mean = nn.Linear(width, action_dim)
@@ -221,25 +213,193 @@ class Actor(nn.Module):
         return torch.tanh(self(flat)[0])
 
 
-class Critic(nn.Module):
-    """Q(s, a); the action joins the encoder's features (the flat observation for mlp)."""
+def dropout_mask(
+    like: torch.Tensor, rate: float, generator: torch.Generator | None
+) -> torch.Tensor:
+    """A dropout mask of ``like``'s shape: 0 with probability ``rate``, else 1 / (1 − rate).
 
-    def __init__(self, layout: ObservationLayout, config: NetworkConfig, action_dim: int):
+    On the CPU, where drawing one number per element is a tenth of a DroQ update at rate 0.01,
+    the dropped positions come from the geometric gaps between them (inverse CDF), about
+    rate·n draws for the same Bernoulli distribution; on other devices, one uniform each.
+    """
+    if like.device.type != "cpu":
+        keep = torch.rand(like.shape, generator=generator, device=like.device, dtype=like.dtype)
+        return (keep >= rate).to(like.dtype) / (1.0 - rate)
+    size, expected = like.numel(), like.numel() * rate
+    dropped, last = [], -1
+    while last < size:
+        count = int(expected + 6.0 * math.sqrt(expected)) + 16  # rarely more than one round
+        uniform = torch.rand(count, generator=generator, dtype=torch.float64)
+        gaps = torch.floor(torch.log(uniform) / math.log1p(-rate)) + 1  # P(k) = (1−p)^(k−1)·p
+        positions = last + torch.cumsum(gaps.clamp_(max=size + 1), dim=0).long()
+        dropped.append(positions)
+        last = int(positions[-1])
+    mask = torch.full((size,), 1.0 / (1.0 - rate), dtype=like.dtype)
+    positions = torch.cat(dropped)
+    mask[positions[positions < size]] = 0.0
+    return mask.view(like.shape)
+
+
+class StackedLinear(nn.Module):
+    """One Linear layer of each of ``members`` networks: weight (members, in, out), bias
+    (members, 1, out), applied to all members with one batched product."""
+
+    def __init__(self, members: int, in_size: int, out_size: int):
         super().__init__()
-        self.encoder = ObservationEncoder(layout, config)
-        self.linears, self.dropouts, self.norms = nn.ModuleList(), nn.ModuleList(), nn.ModuleList()
-        width = self.encoder.out_size + action_dim
+        self.weight = nn.Parameter(torch.empty(members, in_size, out_size))
+        self.bias = nn.Parameter(torch.zeros(members, 1, out_size))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(members, B, out) from (members, B, in), or from (B, in) that every member reads."""
+        if x.dim() == 2:
+            x = x.expand(self.weight.shape[0], *x.shape)
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class _ElmanRecurrence(torch.autograd.Function):
+    """The final h_T of h_t = tanh(x_t·W_x + b + h_{t-1}·W_h), h_0 = 0, for all members at once.
+
+    Forward and backward write each step's state in place, where autograd would allocate and
+    copy several tensors per step; the first step skips h_0·W_h (0).
+    """
+
+    @staticmethod
+    def forward(ctx, frames, input_weight, bias, hidden_weight):
+        """frames (T, B, F) that every member reads; weights (members, in, H); bias
+        (members, 1, H). Returns h_T (members, B, H)."""
+        members, steps = input_weight.shape[0], frames.shape[0]
+        hidden = frames.new_empty(steps, members, frames.shape[1], hidden_weight.shape[-1])
+        for step in range(steps):
+            x = frames[step].expand(members, *frames.shape[1:])
+            pre = torch.baddbmm(bias, x, input_weight)
+            if step:
+                pre.baddbmm_(hidden[step - 1], hidden_weight)
+            torch.tanh(pre, out=hidden[step])
+        ctx.save_for_backward(frames, input_weight, hidden_weight, hidden)
+        return hidden[-1]
+
+    @staticmethod
+    def backward(ctx, grad_last):
+        frames, input_weight, hidden_weight, hidden = ctx.saved_tensors
+        members = input_weight.shape[0]
+        grad_input, grad_hidden = torch.zeros_like(input_weight), torch.zeros_like(hidden_weight)
+        grad_bias = grad_last.new_zeros(members, 1, hidden.shape[-1])
+        carried = grad_last
+        for step in reversed(range(frames.shape[0])):
+            grad = carried * (1.0 - hidden[step].square())
+            grad_bias += grad.sum(dim=1, keepdim=True)
+            x = frames[step].expand(members, *frames.shape[1:])
+            grad_input.baddbmm_(x.transpose(1, 2), grad)
+            if step:
+                grad_hidden.baddbmm_(hidden[step - 1].transpose(1, 2), grad)
+                carried = torch.bmm(grad, hidden_weight.transpose(1, 2))
+        return None, grad_input, grad_bias, grad_hidden
+
+
+class RecurrentEnsemble(nn.Module):
+    """``members`` independent RNN, GRU or LSTM encoders (torch's cell equations and gate
+    order) run as one, with one batched product per frame for all members and none for the
+    first frame, whose previous state is 0: the Elman RNN through :class:`_ElmanRecurrence`,
+    the gated cells through autograd after one input projection of every frame. Returns the
+    final hidden states (members, B, H)."""
+
+    GATES = {"rnn": 1, "gru": 3, "lstm": 4}
+
+    def __init__(self, cell: str, members: int, frame_size: int, hidden_size: int):
+        super().__init__()
+        self.cell = cell
+        gates = self.GATES[cell] * hidden_size
+        self.input = StackedLinear(members, frame_size, gates)
+        self.hidden = StackedLinear(members, hidden_size, gates)
+        self.out_size = hidden_size
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        batch, steps, _ = frames.shape
+        # GRU's hidden bias is inside its reset gate's product; the others' joins the input's
+        bias = self.input.bias if self.cell == "gru" else self.input.bias + self.hidden.bias
+        if self.cell == "rnn":
+            return _ElmanRecurrence.apply(
+                frames.transpose(0, 1), self.input.weight, bias, self.hidden.weight
+            )
+        time_major = frames.transpose(0, 1).reshape(steps * batch, -1)
+        time_major = time_major.expand(self.hidden.weight.shape[0], *time_major.shape)
+        projected = torch.baddbmm(bias, time_major, self.input.weight).unflatten(1, (steps, batch))
+        hidden = cell = None
+        for x in projected.unbind(1):
+            if self.cell == "gru":
+                h = self.hidden.bias if hidden is None else self.hidden(hidden)
+                x_reset, x_update, x_new = x.chunk(3, dim=-1)
+                h_reset, h_update, h_new = h.chunk(3, dim=-1)
+                update = torch.sigmoid(x_update + h_update)
+                new = torch.tanh(x_new + torch.sigmoid(x_reset + h_reset) * h_new)
+                # (1 - z)·n + z·h, h_0 = 0
+                hidden = (
+                    new * (1.0 - update) if hidden is None else torch.lerp(new, hidden, update)
+                )
+            else:
+                if hidden is not None:
+                    x = torch.baddbmm(x, hidden, self.hidden.weight)
+                gate_in, gate_forget, gate_cell, gate_out = x.chunk(4, dim=-1)
+                new = torch.sigmoid(gate_in) * torch.tanh(gate_cell)
+                cell = new if cell is None else torch.sigmoid(gate_forget) * cell + new
+                hidden = torch.sigmoid(gate_out) * torch.tanh(cell)
+        return hidden
+
+
+class CriticEnsemble(nn.Module):
+    """``members`` critics Q_i(s, a) evaluated together on stacked weights.
+
+    Each member is a DroQ critic with weights of its own: its encoder, the action joined to the
+    features (to the flat observation for mlp), hidden layers Linear → Dropout → LayerNorm →
+    activation, a linear head. Recurrent encoders run as one :class:`RecurrentEnsemble`; the
+    attention encoders, one per member, in turn. A layer's dropout masks are drawn for all
+    members at once.
+    """
+
+    def __init__(
+        self, layout: ObservationLayout, config: NetworkConfig, action_dim: int, members: int
+    ):
+        super().__init__()
+        self.layout, self.num_critics, self.dropout = layout, members, config.critic_dropout
+        width = layout.size
+        self.recurrent, self.attention = None, None
+        if config.encoder in _RECURRENT:
+            _check_goal(layout, config)
+            self.recurrent = RecurrentEnsemble(
+                config.encoder, members, layout.frame_size, config.recurrent_size
+            )
+            width = self.recurrent.out_size + layout.static_size
+        elif config.encoder == "attention":
+            self.attention = nn.ModuleList(
+                ObservationEncoder(layout, config) for _ in range(members)
+            )
+            width = self.attention[0].out_size
+        self.linears = nn.ModuleList()
+        width += action_dim
         for size in config.hidden_dims:
-            self.linears.append(nn.Linear(width, size))
-            self.dropouts.append(GeneratorDropout(config.critic_dropout))
-            self.norms.append(nn.LayerNorm(size) if config.critic_layer_norm else nn.Identity())
+            self.linears.append(StackedLinear(members, width, size))
             width = size
-        self.activation = _ACTIVATIONS[config.activation]()
-        self.head = nn.Linear(width, 1)
+        if config.critic_layer_norm:
+            self.norm_scales = nn.ParameterList(
+                torch.ones(members, 1, size) for size in config.hidden_dims
+            )
+            self.norm_shifts = nn.ParameterList(
+                torch.zeros(members, 1, size) for size in config.hidden_dims
+            )
+        self.layer_norm = config.critic_layer_norm
+        self.activation = ACTIVATIONS[config.activation]()
+        self.head = StackedLinear(members, width, 1)
 
     def features(self, flat: torch.Tensor) -> torch.Tensor:
-        """The encoder's output, which does not depend on the action."""
-        return self.encoder(flat)
+        """The encoders' outputs (members, B, F), or the flat observation (B, F) that every
+        member reads (mlp); they do not depend on the action."""
+        if self.recurrent is not None:
+            frames, static = split(self.layout, flat)
+            hidden = self.recurrent(frames)
+            return torch.cat((hidden, static.expand(self.num_critics, *static.shape)), dim=-1)
+        if self.attention is not None:
+            return torch.stack([encoder(flat) for encoder in self.attention])
+        return flat
 
     def value(
         self,
@@ -247,10 +407,29 @@ class Critic(nn.Module):
         action: torch.Tensor,
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
-        """Q (B,) from the features and the action; dropout masks drawn from ``generator``."""
-        x = torch.cat((features, action), dim=1)
-        for linear, dropout, norm in zip(self.linears, self.dropouts, self.norms):
-            x = self.activation(norm(dropout(linear(x), generator)))
+        """Q (members, B) from the features and the action; dropout masks from ``generator``."""
+        members = self.num_critics
+        if features.dim() == 2:
+            features = features.expand(members, *features.shape)
+        first = self.linears[0]
+        weight_features, weight_action = first.weight.split(
+            (features.shape[-1], action.shape[-1]), dim=1
+        )
+        # the action's product apart: the actor step differentiates through it alone
+        x = torch.baddbmm(first.bias, features, weight_features)
+        x = torch.baddbmm(x, action.expand(members, *action.shape), weight_action)
+        for index, linear in enumerate(self.linears):
+            if index:
+                x = linear(x)
+            if self.training and self.dropout:
+                x = x * dropout_mask(x, self.dropout, generator)
+            if self.layer_norm:
+                x = torch.addcmul(
+                    self.norm_shifts[index],
+                    F.layer_norm(x, x.shape[-1:]),
+                    self.norm_scales[index],
+                )
+            x = self.activation(x)
         return self.head(x).squeeze(-1)
 
     def forward(
@@ -260,7 +439,8 @@ class Critic(nn.Module):
 
 
 def initialize(module: nn.Module, generator: torch.Generator) -> None:
-    """Xavier-uniform weights and zero biases for every Linear, RNN and attention projection.
+    """Xavier-uniform weights and zero biases for every Linear (stacked ones per member), RNN and
+    attention projection.
 
     The position embedding of the attention encoder gets N(0, 0.02²); LayerNorms keep (1, 0).
     """
@@ -279,6 +459,10 @@ def initialize(module: nn.Module, generator: torch.Generator) -> None:
             elif isinstance(child, nn.MultiheadAttention):
                 nn.init.xavier_uniform_(child.in_proj_weight, generator=generator)
                 child.in_proj_bias.zero_()
+            elif isinstance(child, StackedLinear):  # Xavier bound of each member's (in, out)
+                bound = math.sqrt(6.0 / sum(child.weight.shape[1:]))
+                child.weight.uniform_(-bound, bound, generator=generator)
+                child.bias.zero_()
             elif isinstance(child, AttentionEncoder):
                 nn.init.normal_(child.position, std=0.02, generator=generator)
 
@@ -293,11 +477,16 @@ def build_actor(
     return actor
 
 
-def build_critic(
-    layout: ObservationLayout, config: NetworkConfig, action_dim: int, generator: torch.Generator
-) -> Critic:
-    """An initialised critic; its weights depend only on ``generator``."""
+def build_critics(
+    layout: ObservationLayout,
+    config: NetworkConfig,
+    action_dim: int,
+    num_critics: int,
+    generator: torch.Generator,
+) -> CriticEnsemble:
+    """An initialised ensemble of ``num_critics`` critics; its weights depend only on
+    ``generator``."""
     with torch.random.fork_rng(devices=[]):
-        critic = Critic(layout, config, action_dim)
-    initialize(critic, generator)
-    return critic
+        critics = CriticEnsemble(layout, config, action_dim, num_critics)
+    initialize(critics, generator)
+    return critics

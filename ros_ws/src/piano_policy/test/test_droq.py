@@ -1,12 +1,15 @@
+import importlib.util
 import io
 import math
+from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pytest
 import torch
 
 from piano_policy.config import ConfigError
-from piano_policy.droq import DroQ, DroQConfig
+from piano_policy.droq import Batch, DroQ, DroQConfig
 from piano_policy.replay import ReplayBuffer
 
 
@@ -33,14 +36,14 @@ def test_defaults_are_the_seed_and_robopianist_hyperparameters():
         2,
     )
     assert config.actor_lr == config.critic_lr == config.temperature_lr == 3e-4
-    assert (config.initial_temperature, config.updates_per_step) == (1.0, 1)
+    assert (config.initial_temperature, config.utd_ratio) == (1.0, 1)
     with pytest.raises(ConfigError, match="gamma"):
         DroQConfig(gamma=1.5)
 
 
 def test_agent_has_two_critics_initial_temperature_one_and_target_entropy(layout, small_network):
     agent = agent_of(layout, small_network("rnn"))
-    assert len(agent.critics) == 2 and len(agent.target_critics) == 2
+    assert agent.critics.num_critics == agent.target_critics.num_critics == 2
     assert agent.log_alpha.exp().item() == pytest.approx(1.0)
     assert agent.target_entropy == -22.5
     for online, target in zip(
@@ -75,7 +78,7 @@ def test_the_update_moves_targets_by_tau_and_temperature_against_the_entropy_gap
         vars(filled_replay(layout, observations).sample(32, np.random.default_rng(1)))
     )
     old_targets = [p.clone() for p in agent.target_critics.parameters()]
-    info = agent.update(batch)
+    info = agent.update([batch])
     for old, target, online in zip(
         old_targets, agent.target_critics.parameters(), agent.critics.parameters()
     ):
@@ -95,7 +98,7 @@ def test_same_seed_on_cpu_gives_identical_first_ten_updates_and_another_seed_doe
         agent, rng = agent_of(layout, small_network("rnn"), seed), np.random.default_rng(3)
         torch.manual_seed(seed)  # the global RNG must not matter
         losses = [
-            agent.update(agent.batch(vars(replay.sample(32, rng))))["critic_loss"].item()
+            agent.update([agent.batch(vars(replay.sample(32, rng)))])["critic_loss"].item()
             for _ in range(10)
         ]
         return losses, [p.detach().clone() for p in agent.actor.parameters()]
@@ -109,7 +112,7 @@ def test_same_seed_on_cpu_gives_identical_first_ten_updates_and_another_seed_doe
 def test_state_dict_round_trip_continues_identically(layout, small_network, observations):
     replay = filled_replay(layout, observations)
     agent = agent_of(layout, small_network("gru"))
-    agent.update(agent.batch(vars(replay.sample(32, np.random.default_rng(0)))))
+    agent.update([agent.batch(vars(replay.sample(32, np.random.default_rng(0))))])
     saved = io.BytesIO()
     torch.save({"actor": agent.actor.state_dict(), "agent": agent.state_dict()}, saved)
     saved.seek(0)
@@ -118,7 +121,7 @@ def test_state_dict_round_trip_continues_identically(layout, small_network, obse
     copy.actor.load_state_dict(state["actor"])
     copy.load_state_dict(state["agent"])
     batch = agent.batch(vars(replay.sample(32, np.random.default_rng(1))))
-    assert agent.update(batch)["actor_loss"].item() == copy.update(batch)["actor_loss"].item()
+    assert agent.update([batch])["actor_loss"].item() == copy.update([batch])["actor_loss"].item()
 
 
 def test_bc_weight_pulls_the_actor_to_the_demonstrated_rows_only_when_set(
@@ -130,7 +133,7 @@ def test_bc_weight_pulls_the_actor_to_the_demonstrated_rows_only_when_set(
         agent = agent_of(layout, small_network("mlp"), bc_weight=bc_weight)
         batch = agent.batch(vars(batch_rows))
         for _ in range(30):
-            agent.update(batch, demonstrated)
+            agent.update([batch], demonstrated)
         demonstrated_rows = agent.batch({k: v[:16] for k, v in vars(batch_rows).items()})
         with torch.no_grad():
             return agent.bc_loss(demonstrated_rows).item()
@@ -141,3 +144,97 @@ def test_bc_weight_pulls_the_actor_to_the_demonstrated_rows_only_when_set(
     assert clone_error(100.0, 0) == plain  # no demonstration rows: plain DroQ
     with pytest.raises(ConfigError, match="bc_weight"):
         DroQConfig(bc_weight=-1.0)
+
+
+def test_the_critic_target_is_the_entropy_backed_minimum_discounted_by_termination_only(
+    layout, small_network, observations
+):
+    agent = agent_of(layout, small_network("mlp", critic_dropout=0.0), gamma=0.9)
+    with torch.no_grad():
+        agent.log_alpha.fill_(math.log(0.5))
+        for parameter in agent.target_critics.parameters():  # Q'_i = its head's bias
+            parameter.zero_()
+        agent.target_critics.head.bias[:, 0, 0] = torch.tensor([3.0, -1.0])
+    obs = torch.from_numpy(observations(layout, 8, seed=4))
+    batch = Batch(
+        obs=obs[:4],
+        action=torch.zeros(4, 45),
+        reward=torch.tensor([1.0, 2.0, 3.0, 4.0]),
+        discount=torch.tensor([1.0, 1.0, 0.0, 0.0]),  # truncated (bootstraps), terminated
+        next_obs=obs[4:],
+    )
+    state = agent.generator.get_state()
+    target = agent.critic_target(batch, torch.Generator().set_state(state))
+    with torch.no_grad():
+        _, log_prob = agent.actor.sample(batch.next_obs, torch.Generator().set_state(state))
+    expected = [
+        r + 0.9 * d * (-1.0 - 0.5 * lp)
+        for r, d, lp in zip([1, 2, 3, 4], [1, 1, 0, 0], log_prob.tolist())
+    ]
+    assert target.tolist() == pytest.approx(expected, rel=1e-6)
+    assert target[2:].tolist() == [3.0, 4.0]
+
+
+def test_a_utd_ratio_of_three_makes_three_critic_steps_and_one_actor_and_temperature_step(
+    layout, small_network, observations
+):
+    agent = agent_of(layout, small_network("rnn"), utd_ratio=3)
+    replay, rng = filled_replay(layout, observations), np.random.default_rng(0)
+    batches = [agent.batch(vars(replay.sample(32, rng))) for _ in range(3)]
+    steps = {}
+    for name in ("critic_optimizer", "actor_optimizer", "temperature_optimizer"):
+        optimizer = getattr(agent, name)
+        optimizer.step = mock.Mock(wraps=optimizer.step)
+        steps[name] = optimizer.step
+    agent.update(batches)
+    assert [step.call_count for step in steps.values()] == [3, 1, 1]
+    with pytest.raises(ValueError, match="utd_ratio 3"):
+        agent.update(batches[:1])
+
+
+def _reference_bench():
+    path = Path(__file__).resolve().parents[4] / "bench" / "learner_throughput.py"
+    if not path.is_file():
+        pytest.skip("bench/learner_throughput.py is not in this tree")
+    spec = importlib.util.spec_from_file_location("learner_throughput", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("encoder", ["mlp", "rnn", "gru", "lstm", "attention"])
+def test_one_update_equals_the_reference_update_of_separate_critics(
+    layout, encoder, small_network, observations
+):
+    # float64, so the comparison sees the algorithm and not float32 rounding, which Adam's
+    # first step amplifies for gradients near its eps
+    bench = _reference_bench()
+    network = small_network(encoder, critic_dropout=0.0)  # the ensemble draws masks its own way
+    agent = agent_of(layout, network)
+    for module in (agent.actor, agent.critics, agent.target_critics):
+        module.double()
+    agent.log_alpha.data = agent.log_alpha.data.double()
+    reference = bench.ReferenceDroQ(agent, network, layout)
+    replay, rng = filled_replay(layout, observations), np.random.default_rng(2)
+    for _ in range(3):  # past Adam's first step, whose size hardly depends on the gradient's
+        rows = vars(replay.sample(32, rng))
+        batch = agent.batch({name: value.astype(np.float64) for name, value in rows.items()})
+        ours, theirs = agent.update([batch]), reference.update(batch)
+    assert ours["critic_loss"].item() == pytest.approx(theirs["critic_loss"].item(), abs=1e-6)
+    assert ours["actor_loss"].item() == pytest.approx(theirs["actor_loss"].item(), abs=1e-6)
+    pairs = list(zip(agent.actor.parameters(), reference.actor.parameters()))
+    for ensemble, members in ((agent.critics, reference.critics),
+                              (agent.target_critics, reference.target_critics)):  # fmt: skip
+        for index, member in enumerate(members):
+            unstacked = bench.member_critic(ensemble, index, layout, network)
+            pairs += zip(unstacked.parameters(), member.parameters())
+    assert max((ours - theirs).abs().max().item() for ours, theirs in pairs) < 1e-6
+    assert agent.log_alpha.item() == pytest.approx(reference.log_alpha.item(), abs=1e-9)
+
+
+def test_a_learner_state_of_per_critic_modules_is_refused(layout, small_network):
+    agent = agent_of(layout, small_network("mlp"))
+    state = agent.state_dict()
+    del state["critic_layout"]
+    with pytest.raises(ValueError, match="one module per critic"):
+        agent.load_state_dict(state)

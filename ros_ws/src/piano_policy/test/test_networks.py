@@ -6,7 +6,15 @@ import torch
 
 from piano_policy.config import ConfigError
 from piano_policy.layout import LayoutError, ObservationLayout
-from piano_policy.networks import NetworkConfig, build_actor, build_critic, split
+from piano_policy.networks import (
+    NetworkConfig,
+    RecurrentEnsemble,
+    StackedLinear,
+    build_actor,
+    build_critics,
+    dropout_mask,
+    split,
+)
 
 ENCODERS = ("mlp", "rnn", "gru", "lstm", "attention")
 
@@ -41,14 +49,14 @@ def test_layout_rejects_a_goal_that_is_not_whole_frames_and_wrong_observations(l
 def test_actor_and_critic_shapes_for_every_encoder(layout, encoder, small_network, observations):
     generator = torch.Generator().manual_seed(0)
     actor = build_actor(layout, small_network(encoder), 45, generator)
-    critic = build_critic(layout, small_network(encoder), 45, generator)
+    critics = build_critics(layout, small_network(encoder), 45, 2, generator)
     obs = torch.from_numpy(observations(layout, 5, seed=1))
     mean, log_std = actor(obs)
     action, log_prob = actor.sample(obs, generator)
     assert mean.shape == log_std.shape == action.shape == (5, 45)
     assert log_prob.shape == (5,) and torch.isfinite(log_prob).all()
     assert action.abs().max() <= 1.0 and actor.mode(obs).abs().max() <= 1.0
-    assert critic(obs, action).shape == (5,)
+    assert critics(obs, action).shape == (2, 5)
 
 
 @pytest.mark.parametrize("encoder", ENCODERS)
@@ -56,7 +64,7 @@ def test_weights_are_xavier_uniform_and_biases_zero(layout, encoder, small_netwo
     generator = torch.Generator().manual_seed(0)
     networks = [
         build_actor(layout, small_network(encoder), 45, generator),
-        build_critic(layout, small_network(encoder), 45, generator),
+        build_critics(layout, small_network(encoder), 45, 2, generator),
     ]
     checked = 0
     for network in networks:
@@ -67,6 +75,8 @@ def test_weights_are_xavier_uniform_and_biases_zero(layout, encoder, small_netwo
                 biases = [p for n, p in params.items() if n.startswith("bias")]
             elif isinstance(module, torch.nn.MultiheadAttention):
                 weights, biases = [params["in_proj_weight"]], [params["in_proj_bias"]]
+            elif isinstance(module, StackedLinear):  # each member's (in, out) has Xavier's bound
+                weights, biases = [w.T for w in params["weight"]], [params["bias"]]
             else:
                 continue
             for weight in weights:
@@ -106,7 +116,7 @@ def test_the_critic_reads_the_action_and_the_sequence_encoder_reads_the_goal(
     layout, small_network, observations
 ):
     generator = torch.Generator().manual_seed(0)
-    critic = build_critic(layout, small_network("rnn"), 45, generator)
+    critic = build_critics(layout, small_network("rnn"), 45, 2, generator)
     obs = torch.from_numpy(observations(layout, 3, seed=3))
     action = torch.zeros(3, 45)
     other_goal = obs.clone()
@@ -131,3 +141,49 @@ def test_same_generator_seed_gives_the_same_weights_whatever_the_global_rng(layo
     second = build_actor(layout, small_network("gru"), 45, torch.Generator().manual_seed(5))
     for a, b in zip(first.state_dict().values(), second.state_dict().values()):
         assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("cell", ["rnn", "gru", "lstm"])
+def test_a_recurrent_ensemble_member_is_torch_s_cell_in_value_and_gradient(cell):
+    torch.manual_seed(0)
+    ensemble = RecurrentEnsemble(cell, 2, 7, 5).double()
+    for parameter in ensemble.parameters():
+        torch.nn.init.normal_(parameter, std=0.5)
+    frames = torch.randn(3, 4, 7, dtype=torch.float64)
+    weights = torch.randn(2, 3, 5, dtype=torch.float64)
+    (ensemble(frames) * weights).sum().backward()
+    for index in range(2):
+        member = {"rnn": torch.nn.RNN, "gru": torch.nn.GRU, "lstm": torch.nn.LSTM}[cell](
+            7, 5, batch_first=True
+        ).double()
+        with torch.no_grad():
+            member.weight_ih_l0.copy_(ensemble.input.weight[index].T)
+            member.bias_ih_l0.copy_(ensemble.input.bias[index, 0])
+            member.weight_hh_l0.copy_(ensemble.hidden.weight[index].T)
+            member.bias_hh_l0.copy_(ensemble.hidden.bias[index, 0])
+        hidden = member(frames)[1]
+        hidden = hidden[0] if cell == "lstm" else hidden
+        (hidden[-1] * weights[index]).sum().backward()
+        pairs = [
+            (member.weight_ih_l0.grad, ensemble.input.weight.grad[index].T),
+            (member.bias_ih_l0.grad, ensemble.input.bias.grad[index, 0]),
+            (member.weight_hh_l0.grad, ensemble.hidden.weight.grad[index].T),
+            (member.bias_hh_l0.grad, ensemble.hidden.bias.grad[index, 0]),
+        ]
+        with torch.no_grad():
+            assert torch.allclose(ensemble(frames)[index], hidden[-1], atol=1e-12)
+        for theirs, ours in pairs:
+            assert torch.allclose(ours, theirs, atol=1e-10)
+
+
+def test_dropout_masks_drop_each_element_independently_at_the_rate_and_rescale_the_rest():
+    generator = torch.Generator().manual_seed(0)
+    masks = torch.stack([dropout_mask(torch.zeros(2, 300), 0.3, generator) for _ in range(4000)])
+    assert masks.unique().tolist() == pytest.approx([0.0, 1 / 0.7])
+    dropped = (masks == 0).double().flatten(1)
+    # each position: 4000 Bernoulli(0.3) draws, sd 0.0072; 600 positions stay within 5 sd
+    assert (dropped.mean(dim=0) - 0.3).abs().max() < 0.036
+    assert torch.corrcoef(dropped[:, :50].T).fill_diagonal_(0).abs().max() < 0.08
+    small = torch.stack([dropout_mask(torch.zeros(256, 256), 0.01, generator) for _ in range(20)])
+    assert (small == 0).double().mean().item() == pytest.approx(0.01, rel=0.05)
+    assert small.mean().item() == pytest.approx(1.0, abs=0.002)
