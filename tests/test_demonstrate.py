@@ -4,6 +4,8 @@ import json
 
 from mcap.reader import make_reader
 
+from piano_eval.evaluation import summary_line
+
 
 def test_a_demonstration_is_a_bag_of_the_experts_performance(graph, tmp_path, twinkle_opening):
     piece, steps = twinkle_opening
@@ -14,7 +16,7 @@ def test_a_demonstration_is_a_bag_of_the_experts_performance(graph, tmp_path, tw
     assert result.returncode == 0, result.stdout + result.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["steps"] == steps and report["key_f1"] > 0.5, report
-    assert f"key F1 {report['key_f1']:.3f}" in result.stdout
+    assert f"demonstrate: {summary_line(report)}" in result.stdout
     [mcap_file] = (out / "bag").glob("*.mcap")
     with open(mcap_file, "rb") as stream:
         commands = [

@@ -12,6 +12,7 @@ import json
 import sys
 from pathlib import Path
 
+from piano_eval.evaluation import summary_line
 from piano_graph.performance import PerformanceError, perform
 
 
@@ -49,12 +50,7 @@ def main(argv=None) -> int:
     except PerformanceError as error:
         print(f"demonstrate: no demonstration recorded: {error}")
         return 1
-    summary = json.loads(report.read_text())
-    print(
-        f"demonstrate: {summary['piece']}: key F1 {summary['key_f1']:.3f} "
-        f"(P {summary['key_precision']:.3f}, R {summary['key_recall']:.3f}), "
-        f"{summary['steps']} steps\ndemonstrate: bag {bag}"
-    )
+    print(f"demonstrate: {summary_line(json.loads(report.read_text()))}\ndemonstrate: bag {bag}")
     return 0
 
 
