@@ -48,8 +48,8 @@ _COLUMNS = (
 
 def _cell(value) -> str:
     if value is None:  # a pedal score of a piece without pedal
-        return f"{'n/a':>8s}"
-    return f"{value:8d}" if isinstance(value, int) else f"{value:8.3f}"
+        return f"{'n/a':>9s}"
+    return f"{value:9d}" if isinstance(value, int) else f"{value:9.3f}"
 
 
 def score_piece(piece: str, search: bool = False) -> dict:
@@ -82,7 +82,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     pieces = args.pieces or repertoire()
     results = {}
-    print(f"{'piece':28s}" + "".join(f"{name:>8s}" for name, _ in _COLUMNS))
+    print(f"{'piece':28s}" + "".join(f"{name:>9s}" for name, _ in _COLUMNS))
     with multiprocessing.Pool(args.jobs) as pool:
         scores = pool.imap(functools.partial(score_piece, search=args.search), pieces)
         for piece, result in zip(pieces, scores, strict=True):
