@@ -97,9 +97,15 @@ def run_node(name, make_node, startup_errors=(), args=None, parameters=(), summa
         rclpy.try_shutdown()
         raise SystemExit(2) from None
     try:
-        rclpy.spin(node)
+        # Ctrl-C between building the node and spinning shuts the context down first, and
+        # rclpy then fails to create an executor on it: a normal end, not a crash.
+        if rclpy.ok():
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
