@@ -6,6 +6,7 @@ Ctrl-C (a node then closes its files and DDS releases its shared memory), and SI
 that does not end it in time.
 """
 
+import os
 import re
 import signal
 import subprocess
@@ -35,8 +36,15 @@ class LoggedProcess:
         self.name = name or " ".join(self.cmd)
         self.log_path = Path(log_path)
         self._log = open(self.log_path, "w")
+        # A session of its own: stopping it reaches whatever it started (the node under a
+        # `ros2 run`), even where that outlives it.
         self.popen = subprocess.Popen(
-            self.cmd, env=env, cwd=cwd, stdout=self._log, stderr=subprocess.STDOUT
+            self.cmd,
+            env=env,
+            cwd=cwd,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
         )
 
     @property
@@ -87,13 +95,30 @@ class LoggedProcess:
         return self.popen.wait(timeout=timeout)
 
     def stop(self, timeout: float = 10.0) -> int:
-        """SIGINT, then SIGKILL if it has not ended after ``timeout`` s; its exit code."""
+        """SIGINT, then SIGKILL if it has not ended after ``timeout`` s; its exit code.
+
+        What it started and left behind (a node whose ``ros2 run`` ended first) gets the same:
+        SIGINT, then SIGKILL, so that no process of it outlives the stop.
+        """
         if self.running():
             self.popen.send_signal(signal.SIGINT)
             try:
                 self.popen.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
-                self.popen.kill()
+                self._signal_group(signal.SIGKILL)
                 self.popen.wait()
+        if self._signal_group(signal.SIGINT):
+            deadline = time.monotonic() + timeout
+            while self._signal_group(0) and time.monotonic() < deadline:
+                time.sleep(_POLL_S)
+            self._signal_group(signal.SIGKILL)
         self._log.close()
         return self.popen.returncode
+
+    def _signal_group(self, signum: int) -> bool:
+        """Sends ``signum`` to every process of its session; whether any was left."""
+        try:
+            os.killpg(self.popen.pid, signum)
+        except ProcessLookupError:
+            return False
+        return True
