@@ -25,6 +25,7 @@ setup(
         "console_scripts": [
             "export = piano_score.export_cli:main",
             "inspect = piano_score.inspect_cli:main",
+            "pieces = piano_score.pieces_cli:main",
             "score_node = piano_score.score_node:main",
         ],
     },
