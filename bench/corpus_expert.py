@@ -1,13 +1,13 @@
 """Whether the expert can play the generalist's pieces: key P/R/F1 of etudes and held-out works.
 
-Writes the first `--etudes` etudes of `piano_score.etudes.etudes(seed)` (one of each kind for
-5) and the named held-out excerpts (`piano_score.corpus`) as MIDI files with
+Writes the first `--etudes` etudes of `piano_score.etudes.etudes(seed)` (the kinds in turn)
+and the held-out excerpts (`piano_score.corpus.heldout_pieces`, all by default) as MIDI files with
 `ros2 run piano_score pieces`' writer, loads each back as any MIDI file (the planner fingers
 it) and plays it once with the expert's plan (no forearm search) through
 ``bench/expert_f1.score_piece``: one full episode in the in-process environment, scored frame
 by frame as RoboPianist does. "skip" counts the notes the expert skips (no finger).
 
-Usage: python bench/corpus_expert.py [--etudes 5] [--seed 0] [--heldout NAME ...]
+Usage: python bench/corpus_expert.py [--etudes 10] [--seed 0] [--heldout NAME ...]
        [--json docs/data/corpus_expert.json]
 """
 
@@ -24,30 +24,24 @@ from piano_score.corpus import convert, heldout_pieces  # noqa: E402
 from piano_score.etudes import etudes  # noqa: E402
 from piano_score.midi import write_midi  # noqa: E402
 
-_DEFAULT_HELDOUT = (
-    "mozart_k545_movement1_exposition",
-    "joplin_maple_leaf_rag",
-    "schubert_Lindenbaum",
-    "beethoven_opus18no1_movement1",
-    "airdsAirs_book1_1",
-)
 _COLUMNS = ("key_precision", "key_recall", "key_f1", "skipped_notes", "steps", "play_s")
 
 
 def main(argv=None) -> int:
     """Plays the pieces and prints (and optionally writes) their scores."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--etudes", type=int, default=5, help="etudes, the kinds in turn")
+    parser.add_argument("--etudes", type=int, default=10, help="etudes, the kinds in turn")
     parser.add_argument("--seed", type=int, default=0, help="the etudes' seed")
-    parser.add_argument("--heldout", nargs="*", default=list(_DEFAULT_HELDOUT))
+    parser.add_argument("--heldout", nargs="*", default=None, help="default: all")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     args = parser.parse_args(argv)
     heldout = {p.name: p for p in heldout_pieces()}
-    unknown = [name for name in args.heldout if name not in heldout]
+    names = list(heldout) if args.heldout is None else args.heldout
+    unknown = [name for name in names if name not in heldout]
     if unknown:
         parser.error(f"not held-out works: {', '.join(unknown)}")
     scores = [("etude", s) for s in etudes(args.seed, args.etudes)]
-    scores += [("heldout", convert(heldout[name]).score) for name in args.heldout]
+    scores += [("heldout", convert(heldout[name]).score) for name in names]
     results = {}
     print(f"{'piece':40s}" + "".join(f"{c.replace('key_', ''):>10s}" for c in _COLUMNS))
     with tempfile.TemporaryDirectory() as folder:
