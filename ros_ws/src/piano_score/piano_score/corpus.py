@@ -17,9 +17,9 @@ kept in this project):
     - the excerpt: from the first note, `excerpt_seconds` long; notes starting later are left
       out and notes sounding at the cut end there;
     - the keyboard: a pitch below A0 or above C8 moves by octaves onto it (counted); grace notes
-      (no duration) are left out (counted); two parts striking one key at once play it once
-      (counted), and a note still sounding when another part strikes its key ends there (as a
-      pianist plays it);
+      (no duration) are left out (counted); two parts or voices striking one key at once play it
+      once (counted), and a note still sounding when another part strikes its key ends there (as
+      a pianist plays it);
     - velocity 80 for every note (the keys' scores ignore velocity), no pedal, no fingers: the
       planner fingers the excerpt as any MIDI file (`Score.trajectory()`).
 A file music21 cannot parse, or one without notes, raises `CorpusError` naming the work;
@@ -105,7 +105,7 @@ class Conversion:
         seconds_in_full: the whole work's length from its first note (repeats not expanded).
         octave_shifted: notes moved by octaves onto the keyboard.
         grace_dropped: grace notes left out.
-        unisons_merged: notes struck by two parts on one key at once, played once.
+        unisons_merged: notes struck by two parts or voices on one key at once, played once.
     """
 
     piece: CorpusPiece
@@ -170,7 +170,7 @@ def training_order(seed: int) -> Iterator[CorpusPiece]:
 
     The folders take turns (bach, palestrina, essenFolksong, ryansMammoth, oneills1850, bach,
     ...; a folder whose works are used up drops out), each folder's works shuffled, so that a
-    few hundred works are not all Essen folk songs (8,545 of the 13,402 training works).
+    few hundred works are not mostly Essen folk songs (8,514 of the 13,313 training works).
     """
     by_folder = {folder: [] for folder in TRAINING_FOLDERS}
     for work in corpus_works():
