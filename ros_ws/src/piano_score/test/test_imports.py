@@ -20,6 +20,9 @@ CORE_MODULES = [
     "piano_score.cli",
     "piano_score.inspect_cli",
     "piano_score.export_cli",
+    "piano_score.etudes",
+    "piano_score.corpus",
+    "piano_score.pieces_cli",
 ]
 
 
