@@ -122,22 +122,24 @@ def wait_for_recorded_episode(bag, steps: int, timeout: float) -> None:
     raise AssertionError(f"{bag}: the recorder did not get the episode in {timeout} s")
 
 
-def test_learner_node_trains_from_a_recorded_performance(graph, ros_node, tmp_path):
-    from std_msgs.msg import String
-
-    from piano_policy.policy import Policy
-
-    bag = tmp_path / "bag"
-    recorder = graph.ros2("run", "piano_eval", "record", "-o", bag, "--flush-interval", "0.1")
-    piece = tmp_path / "piece.mid"
+def short_piece(tmp_path):
+    """(MIDI path, steps): twinkle's first 1.5 s."""
     from piano_score.music import export, load_score
 
+    piece = tmp_path / "piece.mid"
     score = load_score("twinkle")
     export(type(score)(notes=[n for n in score.notes if n.offset <= 1.5], sustain=[],
                        name="twinkle_short"), piece)  # fmt: skip
-    steps = len(load_score(str(piece)).trajectory())
-    graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={piece}")
-    graph.ros2("run", "piano_policy", "policy_node", "--ros-args", "-p", "deterministic:=false")
+    return piece, len(load_score(str(piece)).trajectory())
+
+
+def record_performance(graph, piece, steps, bag):
+    """Records one episode of a sampling policy node playing ``piece`` to ``bag``."""
+    recorder = graph.ros2("run", "piano_eval", "record", "-o", bag, "--flush-interval", "0.1")
+    score = graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={piece}")
+    player = graph.ros2(
+        "run", "piano_policy", "policy_node", "--ros-args", "-p", "deterministic:=false"
+    )
     for topic in ("goal", "command"):
         recorder.wait_for(f"recording /piano/{topic}", timeout=60)
     sim = graph.ros2("run", "piano_sim", "sim_node", "--ros-args", "-p", "max_episodes:=1")
@@ -146,6 +148,18 @@ def test_learner_node_trains_from_a_recorded_performance(graph, ros_node, tmp_pa
     # history then still brings it the whole episode. Stop once the bag holds it.
     wait_for_recorded_episode(bag, steps, timeout=60)
     assert recorder.stop() == 0, recorder.output
+    for process in (sim, player, score):
+        process.stop()
+    return bag
+
+
+def test_learner_node_trains_from_a_recorded_performance(graph, ros_node, tmp_path):
+    from std_msgs.msg import String
+
+    from piano_policy.policy import Policy
+
+    piece, steps = short_piece(tmp_path)
+    bag = record_performance(graph, piece, steps, tmp_path / "bag")
 
     from piano_policy.learner_node import CHECKPOINT_QOS
 
@@ -174,13 +188,13 @@ def test_learner_node_trains_from_a_recorded_performance(graph, ros_node, tmp_pa
     assert ros_node.spin_until(lambda: len(announced) == 3, timeout=10)
     paths = [msg.data for msg in announced]
     assert [Path(path).name for path in paths] == [
-        "update_00000000.pt",  # the cloned actor
-        "update_00000015.pt",
-        "update_00000030.pt",
+        "update_0.pt",  # the cloned actor
+        "update_15.pt",
+        "update_30.pt",
     ]
     for path in paths + [str(out / "checkpoints" / "last.pt")]:
         Policy.from_checkpoint(path)
-    follower.wait_for("now playing .*update_00000030.pt", timeout=30)
+    follower.wait_for("now playing .*update_30.pt", timeout=30)
 
 
 def test_learner_node_names_what_is_wrong_with_a_bag(graph, tmp_path):
@@ -189,3 +203,63 @@ def test_learner_node_names_what_is_wrong_with_a_bag(graph, tmp_path):
     assert missing.returncode != 0
     assert "nothing" in missing.stdout + missing.stderr
     assert "Traceback" not in missing.stdout + missing.stderr
+
+
+def test_bags_holding_fewer_transitions_than_warmup_are_an_error_not_a_wait(graph, tmp_path):
+    piece, steps = short_piece(tmp_path)
+    bag = record_performance(graph, piece, steps, tmp_path / "bag")
+    alone = graph.run("ros2", "run", "piano_policy", "learner_node", "--ros-args",
+                      "-p", f"bags:=[{bag}]", "-p", "warmup:=1000", timeout=120)  # fmt: skip
+    assert alone.returncode == 2, alone.stdout + alone.stderr
+    assert "fewer than warmup 1000: lower warmup, or learn live too" in alone.stdout
+    # with a live graph too, it waits, and says for what
+    waiting = graph.ros2(
+        "run", "piano_policy", "learner_node", "--ros-args", "-p", f"bags:=[{bag}]",
+        "-p", "warmup:=1000", "-p", "live:=true", "-p", "report_interval:=1.0",
+        "-p", f"out:={tmp_path / 'learner'}",
+    )  # fmt: skip
+    transitions = int(waiting.wait_for(r"bag: (\d+) transitions", timeout=60).group(1))
+    waiting.wait_for(
+        f"waiting for 1000 transitions before the first update; have {transitions} from "
+        "1 bag\\(s\\) and 1 graph\\(s\\)",
+        timeout=30,
+    )
+
+
+def test_live_learning_stores_every_step_and_holds_the_graph_while_behind(
+    graph, ros_node, tmp_path
+):
+    """Updates in the learner's worker, never in its executor: every step the graph plays
+    reaches the replay; with samples_per_insert the hold topic says when it is behind."""
+    from std_msgs.msg import Bool
+
+    from piano_policy.learner_node import HOLD_QOS, TOPIC_HOLD
+
+    holds = []
+    ros_node.create_subscription(Bool, TOPIC_HOLD, lambda msg: holds.append(msg.data), HOLD_QOS)
+    piece, steps = short_piece(tmp_path)
+    learner = graph.ros2(
+        "run", "piano_policy", "learner_node", "--ros-args", "-p", "live:=true",
+        "-p", f"out:={tmp_path / 'learner'}", "-p", "encoder:=mlp", "-p", "hidden_dims:=[32,32]",
+        "-p", "batch_size:=8", "-p", "warmup:=8", "-p", "samples_per_insert:=2.0",
+        "-p", "rate_tolerance:=4.0", "-p", "checkpoint_interval:=20",
+        "-p", "report_interval:=1.0", "-p", "seed:=0",
+    )  # fmt: skip
+    learner.wait_for("learning live from 1 graph", timeout=60)
+    graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={piece}")
+    graph.ros2("run", "piano_policy", "policy_node", "--ros-args", "-p", "deterministic:=false",
+               "-p", "follow:=/piano/checkpoint")  # fmt: skip
+    # the score, the player and the learner listen before the first step
+    sim = graph.ros2("run", "piano_sim", "sim_node", "--ros-args", "-p", "max_episodes:=1",
+                     "-p", "wait_for_subscribers:=3")  # fmt: skip
+    sim.wait_for("1 episode\\(s\\) done", timeout=120)
+    # the graph (whose policy node does not hold) outruns 2 updates per step, then the
+    # learner catches up
+    assert ros_node.spin_until(lambda: True in holds and holds[-1] is False, timeout=60), holds
+    assert holds[0] is False  # latched at start-up
+    done = f"published {steps}, received {steps}, stored {steps}, dropped 0"
+    learner.wait_for(f"updates for {steps} transitions.*{done}", timeout=60)
+    assert learner.stop() == 0
+    line = learner.wait_for(f"at exit: (\\d+) updates for {steps} transitions.*{done}")
+    # caught up, and never more than the tolerance ahead
+    assert 2 * (steps - 8) <= int(line.group(1)) <= 2 * (steps - 8) + 4

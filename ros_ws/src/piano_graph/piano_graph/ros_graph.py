@@ -54,13 +54,19 @@ EPISODE_QOS = QoSProfile(
 
 def declare_config(node, config, prefix: str = ""):
     """Declare one ROS parameter per field of a config dataclass, each name after ``prefix``
-    (e.g. "search."); return the config they give."""
+    (e.g. "search."); return the config they give. A tuple field takes an array (an empty
+    default: a string array) and gets a tuple."""
     import dataclasses
+
+    from rclpy.parameter import Parameter
 
     values = {}
     for field in dataclasses.fields(config):
         default = getattr(config, field.name)
-        values[field.name] = node.declare_parameter(prefix + field.name, default).value
+        # declared by type: an empty list default would make it a byte array
+        declared = Parameter.Type.STRING_ARRAY if default == () else default
+        value = node.declare_parameter(prefix + field.name, declared).value
+        values[field.name] = tuple(value or ()) if isinstance(default, tuple) else value
     return dataclasses.replace(config, **values)
 
 

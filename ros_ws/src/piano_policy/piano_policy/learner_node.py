@@ -1,37 +1,45 @@
-"""The learner node: DroQ from the graph's recorded transitions, and optionally its live ones.
+"""The learner node: DroQ from recorded performances and from live graphs.
 
-Transitions come from rosbag2 MCAP bags of the graph's topics (the `bags` parameter) and, with
-`live`, from the topics as the graph plays; both go through the same TransitionAssembler.
-Updates run on a timer so the node stays responsive. Every `checkpoint_interval` updates it
-writes a policy checkpoint (atomically) and announces its path on `piano/checkpoint`, which a
-policy node started with `-p follow:=/piano/checkpoint` loads as it comes.
+Each source of transitions has a replay stream of its own: every bag of `bags` (rosbag2 MCAP
+bags of the graph's topics under this node's namespace), and every live graph: those of
+`graphs` (namespaces, e.g. [/g0,/g1], each of a sim, a score and a policy node, on this machine
+or any other of the ROS domain), or with `live` and no `graphs`, the graph in this node's
+namespace. The executor only assembles transitions; the updates run in a thread of their own
+(piano_policy.learner), so every live step reaches the replay. Every `checkpoint_interval`
+updates it writes `out/checkpoints/update_N.pt` (and `last.pt`) and announces the path on
+`piano/checkpoint`, which a policy node started with `-p follow:=/piano/checkpoint` loads.
 
-With `demonstrations` (bags of an expert's performances, in a replay of their own), the node
-first makes `bc_updates` behaviour-cloning updates on them (checkpointed when done), then takes
-`demo_ratio` of each DroQ batch from them and the rest from the graph's transitions; the
-DroQ parameter `bc_weight` (with a low `initial_temperature`) keeps the actor near them.
+With `samples_per_insert` K the graphs keep K updates per stored transition: the node
+publishes True on /piano/learner/hold when the learner has fallen `rate_tolerance` updates
+behind, and False once it has caught up (policy nodes with `hold_topic` hold their commands
+meanwhile); the learner waits when it runs ahead. Every `report_interval` seconds it logs each
+source's counters (published, received, stored, dropped) and how far the updates are behind.
+
+With `demonstrations` (bags of an expert's performances, in a replay of their own), it first
+makes `bc_updates` behaviour-cloning updates on them (checkpointed when done), then takes
+`demo_ratio` of each DroQ batch from them; the DroQ parameter `bc_weight` (with a low
+`initial_temperature`) keeps the actor near them.
 """
 
 import dataclasses
+import time
 from pathlib import Path
 
-import numpy as np
 import torch
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
+from torch.utils.tensorboard import SummaryWriter
 
 from piano_eval.bag import BagError
 from piano_graph import ros_graph
-from piano_graph.parameters import ParameterDoc, config_parameters
+from piano_graph.parameters import config_parameters
 from piano_interfaces.msg import EpisodeEvent, GoalWindow, HandCommand, KeyboardState, RewardTerms
-from piano_policy.droq import DroQ, DroQConfig
+from piano_policy.droq import DroQConfig
 from piano_policy.layout import ObservationLayout
+from piano_policy.learner import Learner, LearnerConfig, LearnerWorker, RateLimiter
 from piano_policy.networks import NetworkConfig
-from piano_policy.replay import ReplayBuffer, sample_mixed
-from piano_policy.train import resolve_device
-from piano_policy.transitions import STREAMS, TransitionAssembler, load_bag, load_demonstrations
+from piano_policy.transitions import STREAMS
 from piano_sim.hands import joint_names
 from piano_sim.observation import observation_space
 from piano_sim.physics import ctrl_range
@@ -42,172 +50,189 @@ TOPIC_CHECKPOINT = f"{ros_graph.NAMESPACE}/checkpoint"
 # recorder takes them; the first comes right after cloning, at start-up). A following policy
 # node listens VOLATILE: it takes the checkpoints announced after it started.
 CHECKPOINT_QOS = ros_graph.EPISODE_QOS
-MESSAGE_TYPES = (JointState, KeyboardState, GoalWindow, HandCommand, RewardTerms, EpisodeEvent)
-
-
-def type_name(msg_type) -> str:
-    """`pkg/msg/Type` of a generated message class."""
-    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+# One learner for all graphs, so the hold is absolute; latched, for a policy node that starts
+# while the graphs hold.
+TOPIC_HOLD = f"/{ros_graph.NAMESPACE}/learner/hold"
+HOLD_QOS = ros_graph.EPISODE_QOS
+MESSAGE_TYPES = {
+    f"{t.__module__.split('.')[0]}/msg/{t.__name__}": t
+    for t in (JointState, KeyboardState, GoalWindow, HandCommand, RewardTerms, EpisodeEvent)
+}
+METRICS = (
+    "updates",
+    "transitions",
+    "published",
+    "dropped",
+    "critic_loss",
+    "actor_loss",
+    "temperature",
+    "entropy",
+    "q",
+    "updates_per_second",
+)
 
 
 @dataclasses.dataclass(frozen=True)
-class LearnerConfig:
-    """Options of the learner node; one ROS parameter each (and `bags`, a string array)."""
+class LearnerNodeConfig:
+    """The node's sources and schedule; one ROS parameter each (the learner's own options are
+    piano_policy.learner.LearnerConfig's, shared with train)."""
 
-    out: str = "runs/learner"
-    """Directory of the checkpoints."""
+    bags: tuple[str, ...] = ()
+    """rosbag2 MCAP bags of the graph's topics to learn from, each a source of its own"""
     live: bool = False
-    """Also learn from the live topics of the graph."""
+    """Also learn from the graph in this node's namespace as it plays (without `graphs`)."""
+    graphs: tuple[str, ...] = ()
+    """Namespaces of live graphs to learn from (e.g. [/g0,/g1]), each a source of its own."""
     max_updates: int = 0
-    """Stop after this many updates (0: never); without `live` the node then exits."""
-    checkpoint_interval: int = 1000
-    """Updates between checkpoints."""
-    warmup: int = 256
-    """Transitions in the replay before the first update."""
-    updates_per_tick: int = 10
-    """DroQ updates per timer tick (each utd_ratio critic steps and one actor step; the node
-    handles messages between ticks)."""
-    capacity: int = 1_000_000
-    """Replay capacity in transitions."""
-    seed: int = 0
-    """Seeds the networks, the updates and the replay sampling."""
-    encoder: str = "rnn"
-    """mlp | rnn | gru | lstm | attention."""
+    """Stop after this many updates (0: never); the node then exits."""
+    samples_per_insert: float = 0.0
+    """Updates per stored transition the graphs are held to (0: off, learn as fast as it can)."""
+    rate_tolerance: float = 10.0
+    """Updates the learner may fall behind (or run ahead of) samples_per_insert."""
+    report_interval: float = 10.0
+    """Seconds between the counters' log line (and a metrics row)."""
     lookahead: int = 10
     """L of the observation (must match the score node's)."""
     reduced_action_space: bool = False
     """The sim's action space (must match the sim node's)."""
-    device: str = "auto"
-    """auto (CUDA when present) | cpu | cuda."""
-    bc_updates: int = 2000
-    """Behaviour-cloning updates on the `demonstrations` before DroQ's."""
-    demo_ratio: float = 0.5
-    """Share of each DroQ batch drawn from the `demonstrations`."""
 
-
-BAGS = ParameterDoc("bags", [], "rosbag2 MCAP bags of the graph's topics to learn from")
-DEMONSTRATIONS = ParameterDoc(
-    "demonstrations", [], "bags of an expert's performances, in a replay of their own"
-)
+    def __post_init__(self):
+        if self.max_updates < 0 or self.report_interval <= 0 or self.samples_per_insert < 0:
+            raise ValueError(
+                "max_updates and samples_per_insert must be >= 0 and report_interval > 0, got "
+                f"{self.max_updates}, {self.samples_per_insert} and {self.report_interval}"
+            )
 
 
 class LearnerNode(Node):
-    """Trains DroQ from recorded and live transitions."""
+    """Feeds a Learner from bags and live graphs; its worker thread makes the updates."""
 
     def __init__(self):
         super().__init__("learner_node")
-        self.config = ros_graph.declare_config(self, LearnerConfig())
-        self.droq_config = ros_graph.declare_config(self, DroQConfig())
-        # declared by type: an empty list default would make it a byte array
-        bags = self.declare_parameter(BAGS.name, Parameter.Type.STRING_ARRAY).value or []
-        demonstrations = (
-            self.declare_parameter(DEMONSTRATIONS.name, Parameter.Type.STRING_ARRAY).value or []
+        config = ros_graph.declare_config(self, LearnerConfig())
+        self.options = options = ros_graph.declare_config(self, LearnerNodeConfig())
+        network = ros_graph.declare_config(self, NetworkConfig())
+        droq = ros_graph.declare_config(self, DroQConfig())
+        names = joint_names(options.reduced_action_space)
+        ranges = ctrl_range(SceneConfig(reduced_action_space=options.reduced_action_space))
+        space = observation_space(options.lookahead, len(names) // 2)
+        layout = ObservationLayout.from_space(space)
+        namespace = self.resolve_topic_name(ros_graph.NAMESPACE)
+        # "": the graph in this node's namespace
+        graphs = list(options.graphs) or ([""] if options.live else [])
+        self.learner = learner = Learner(
+            config, layout, len(ranges), network, droq, len(options.bags) + len(graphs)
         )
-        config = self.config
-        if not 0.0 <= config.demo_ratio <= 1.0 or config.bc_updates < 0:
-            raise ValueError(
-                f"demo_ratio must be in [0, 1] and bc_updates >= 0, got {config.demo_ratio} "
-                f"and {config.bc_updates}"
-            )
-        names = joint_names(config.reduced_action_space)
-        ranges = ctrl_range(SceneConfig(reduced_action_space=config.reduced_action_space))
-        layout = ObservationLayout.from_space(observation_space(config.lookahead, len(names) // 2))
-        device = resolve_device(config.device)
-        self.agent = DroQ(
-            layout, len(ranges), NetworkConfig(encoder=config.encoder), self.droq_config,
-            config.seed, device,
-        )  # fmt: skip
-        self.replay = ReplayBuffer(layout, len(ranges), config.capacity)
-        self.assembler = TransitionAssembler(self.replay, names, ranges)
-        self.namespace = self.resolve_topic_name(ros_graph.NAMESPACE)
-        self.demonstrations = None
-        if demonstrations:
-            self.demonstrations, loaded = load_demonstrations(
-                demonstrations, layout, names, ranges, config.capacity, self.namespace
-            )
-            for bag, added, damage in loaded:
+        if config.demonstrations:
+            for bag, added, damage in learner.load_demonstrations(names, ranges, namespace):
                 self._report_bag(f"demonstration {bag}", added, damage)
-        self.rng = np.random.default_rng(config.seed)
-        self.updates = 0
-        self.bc_updates = 0
+        for bag in options.bags:
+            source = learner.add_source(bag, "bag", names, ranges)
+            self._report_bag(bag, *learner.load_bag(source, namespace))
+        if not graphs and not learner.ready():
+            raise ValueError(
+                f"the bags hold {len(learner.replay)} transitions, fewer than warmup "
+                f"{config.warmup}: lower warmup, or learn live too (live:=true or graphs:=[...])"
+            )
         self.announcer = self.create_publisher(String, TOPIC_CHECKPOINT, CHECKPOINT_QOS)
-        for bag in bags:
-            self.load_bag(bag)
-        if config.live:
-            classes = {type_name(msg_type): msg_type for msg_type in MESSAGE_TYPES}
+        learner.on_checkpoint = self._announce
+        self.live_sources = []
+        for graph in graphs:
+            source = learner.add_source(graph or namespace, "graph", names, ranges)
+            self.live_sources.append(source)
+            prefix = f"{graph}/{ros_graph.NAMESPACE}" if graph else ros_graph.NAMESPACE
             for name, (kind, method) in STREAMS.items():
-                msg_type = classes[kind]
+                msg_type = MESSAGE_TYPES[kind]
                 qos = ros_graph.EPISODE_QOS if msg_type is EpisodeEvent else ros_graph.STEP_QOS
-                topic = f"{ros_graph.NAMESPACE}/{name}"
-                self.create_subscription(msg_type, topic, getattr(self.assembler, method), qos)
-        self.timer = self.create_timer(0.001, self.train)
+                feed = getattr(source.assembler, method)
+                self.create_subscription(msg_type, f"{prefix}/{name}", self._feeder(feed), qos)
+        limiter, self.hold = None, None
+        if options.samples_per_insert:
+            limiter = RateLimiter(
+                options.samples_per_insert, config.warmup, options.rate_tolerance
+            )
+            self.hold = self.create_publisher(Bool, TOPIC_HOLD, HOLD_QOS)
+            self.hold.publish(Bool(data=False))
+        self.worker = LearnerWorker(
+            learner, self.get_logger().info, options.max_updates, bool(graphs), limiter,
+            self._publish_hold, options.report_interval,
+        )  # fmt: skip
+        self.writer = SummaryWriter(str(Path(config.out) / "tensorboard"))
+        self.clock = (time.monotonic(), 0)
+        self.create_timer(options.report_interval, self.report)
+        self.create_timer(0.1, self._check_worker)
         self.get_logger().info(
-            f"{self.assembler.transitions} transitions from {len(bags)} bag(s); "
-            f"{f'{len(self.demonstrations)} demonstrated; ' if self.demonstrations else ''}"
-            f"{'learning live too; ' if config.live else ''}{config.encoder} DroQ on {device}, "
-            f"checkpoints in {config.out}"
+            f"{learner.describe_sources()}"
+            f"{f'; {len(learner.demonstrations)} demonstrated' if learner.demonstrations else ''}"
+            f"{f'; learning live from {len(graphs)} graph(s)' if graphs else ''}; "
+            f"{network.encoder} DroQ on {learner.device}, checkpoints in {learner.checkpoints}"
         )
+        self.worker.start()
 
-    def load_bag(self, bag):
-        """Feeds the transitions of a bag of this graph (its topics under the node's namespace)."""
-        self._report_bag(bag, *load_bag(bag, self.assembler, self.namespace))
+    def _feeder(self, feed):
+        def on_message(msg):
+            feed(msg)
+            self.worker.observe()
+
+        return on_message
 
     def _report_bag(self, name, added, damage):
         if damage:
             self.get_logger().warn(f"{name}: {damage}; learning from the readable part")
         self.get_logger().info(f"{name}: {added} transitions")
 
-    def train(self):
-        config = self.config
-        if self.demonstrations is not None and self.bc_updates < config.bc_updates:
-            self.pretrain()
-            return
-        if len(self.replay) < config.warmup:
-            return
-        for _ in range(config.updates_per_tick):
-            if config.max_updates and self.updates >= config.max_updates:
-                break
-            samples = [self.sample() for _ in range(self.droq_config.utd_ratio)]
-            batches = [self.agent.batch(vars(batch)) for batch, _ in samples]
-            self.agent.update(batches, samples[-1][1])
-            self.updates += 1
-            if self.updates % config.checkpoint_interval == 0:
-                self.save_checkpoint()
-        if config.max_updates and self.updates >= config.max_updates:
-            if self.updates % config.checkpoint_interval:
-                self.save_checkpoint()
-            self.timer.cancel()
-            self.get_logger().info(f"{self.updates} updates done")
-            if not config.live:
-                self.context.try_shutdown()  # ends spin: nothing more to learn from
-
-    def pretrain(self):
-        """Behaviour-cloning updates on the demonstrations; a checkpoint when they are done."""
-        count = min(self.config.updates_per_tick, self.config.bc_updates - self.bc_updates)
-        for _ in range(count):
-            batch = self.demonstrations.sample(self.droq_config.batch_size, self.rng)
-            info = self.agent.pretrain(self.agent.batch(vars(batch)))
-            self.bc_updates += 1
-        if self.bc_updates == self.config.bc_updates:
-            self.get_logger().info(
-                f"{self.bc_updates} behaviour-cloning updates done (loss "
-                f"{float(info['bc_loss']):.4f})"
-            )
-            self.save_checkpoint()
-
-    def sample(self):
-        """A DroQ batch, demo_ratio of it (its first rows, counted by the int returned with it)
-        from the demonstrations when there are some."""
-        size, ratio = self.droq_config.batch_size, self.config.demo_ratio
-        return sample_mixed(self.replay, self.demonstrations, size, ratio, self.rng)
-
-    def save_checkpoint(self):
-        directory = Path(self.config.out) / "checkpoints"
-        path = directory / f"update_{self.updates:08d}.pt"
-        self.agent.policy.save(path)
-        self.agent.policy.save(directory / "last.pt")
+    def _announce(self, path: Path):
         self.announcer.publish(String(data=str(path.resolve())))
-        self.get_logger().info(f"checkpoint {path} ({len(self.replay)} transitions)")
+        self.get_logger().info(f"checkpoint {path} ({len(self.learner.replay)} transitions)")
+
+    def _publish_hold(self, holding: bool):
+        self.hold.publish(Bool(data=holding))
+
+    def progress_line(self) -> str:
+        """How far the updates are from the transitions stored, and each source's counters."""
+        learner = self.learner
+        stored = len(learner.replay)
+        past = max(stored - learner.config.warmup, 0)
+        rate = f"{learner.updates / past:.2f}" if past else "-"
+        holding = self.worker.limiter is not None and self.worker.limiter.holding
+        sources = "; ".join(source.counts() for source in learner.sources)
+        return (
+            f"{learner.updates} updates for {stored} transitions ({past} past warmup: {rate} "
+            f"updates per transition{', graphs held' if holding else ''}); {sources}"
+        )
+
+    def report(self):
+        """Logs the counters and appends a metrics row."""
+        learner = self.learner
+        self.get_logger().info(self.progress_line())
+        now, updates = time.monotonic(), learner.updates
+        row = {
+            "updates": updates,
+            "transitions": len(learner.replay),
+            "published": sum(s.assembler.published for s in learner.sources),
+            "dropped": sum(s.assembler.dropped for s in learner.sources),
+            "updates_per_second": (updates - self.clock[1]) / (now - self.clock[0]),
+            **learner.row_means.pop(),
+        }
+        self.clock = (now, updates)
+        learner.write_row(self.writer, METRICS, row)
+
+    def _check_worker(self):
+        if not self.worker.done.is_set():
+            return
+        if self.worker.error is not None:
+            error = self.worker.error
+            self.get_logger().error(f"the learner stopped: {type(error).__name__}: {error}")
+            raise SystemExit(1)
+        self.context.try_shutdown()  # max_updates reached: ends spin
+
+    def destroy_node(self):
+        self.worker.stop()
+        for source in self.live_sources:  # no message comes any more
+            source.assembler.flush()
+        self.get_logger().info(f"at exit: {self.progress_line()}")
+        self.writer.close()
+        super().destroy_node()
 
 
 def main(args=None):
@@ -219,9 +244,9 @@ def main(args=None):
         args,
         parameters=[
             *config_parameters(LearnerConfig()),
+            *config_parameters(LearnerNodeConfig()),
+            *config_parameters(NetworkConfig()),
             *config_parameters(DroQConfig()),
-            BAGS,
-            DEMONSTRATIONS,
         ],
         summary=__doc__,
     )

@@ -1,10 +1,15 @@
 """In-process DroQ training: ``python -m piano_policy.train --piece twinkle --encoder rnn``.
 
-The run directory gets ``config.json``, ``metrics.csv`` (one row per evaluation),
-``tensorboard/`` and ``checkpoints/last.pt`` (with its replay file ``replay-<step>.npz``, the
-optimisers and every RNG state). ``--resume`` continues from ``last.pt``: the episodes that were
+The envs feed a :class:`piano_policy.learner.Learner` (a replay stream per env), which updates
+in line. The run directory gets ``config.json``, ``metrics.csv`` (one row per evaluation),
+``tensorboard/``, ``checkpoints/update_N.pt`` (the policy after N updates) and
+``checkpoints/last.pt`` (with its replay file ``replay-<N>.npz``, the optimisers and every RNG
+state). ``--resume`` continues from ``last.pt`` and says from which step: the episodes that were
 in progress are rebuilt by replaying their actions from their reset seeds, so a resumed run makes
 the same updates as an uninterrupted one (for deterministic environments).
+
+Updates start once the replay holds ``--warmup`` transitions; the first ``--random-steps``
+steps (by default as many as ``--warmup``) act uniformly at random.
 
 ``--demonstrations BAG ...`` (the expert's performances of the piece, recorded by the graph)
 go to a replay of their own: a fresh run first makes ``--bc-updates`` behaviour-cloning updates
@@ -12,8 +17,6 @@ on them, then every DroQ batch takes ``--demo-ratio`` of its transitions from th
 ``--bc-weight`` (with a low ``--initial-temperature``) keeps the actor near them through RL.
 """
 
-import csv
-import io
 import json
 import math
 import sys
@@ -21,20 +24,18 @@ import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import torch
 import tyro
 from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
 
 from piano_eval.bag import BagError
 from piano_eval.metrics import is_applicable, precision_recall_f1
 from piano_policy import checkpoint
 from piano_policy.checkpoint import CheckpointError
 from piano_policy.config import ConfigError, from_dict, to_dict
-from piano_policy.droq import Batch, DroQ, DroQConfig
+from piano_policy.droq import DroQConfig
 from piano_policy.envs import (
     EVAL,
     PIANO,
@@ -46,9 +47,9 @@ from piano_policy.envs import (
     parse_options,
 )
 from piano_policy.layout import GOAL, LayoutError
+from piano_policy.learner import Learner, LearnerConfig, portable_generator_state
 from piano_policy.networks import NetworkConfig
-from piano_policy.replay import ReplayBuffer, ReplayError, Transitions, sample_mixed
-from piano_policy.transitions import load_demonstrations
+from piano_policy.replay import ReplayBuffer, ReplayError, Transitions
 
 NUM_KEYS = 88
 METRICS = (
@@ -85,9 +86,16 @@ RESUME_MAY_CHANGE = frozenset(
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    """A training run: the environment, the budget, the schedule, the learner."""
+class TrainConfig(LearnerConfig):
+    """A training run: the learner's options, the environment, the budget, the schedule."""
 
+    out: str = "runs/train"
+    """run directory (checkpoints/, metrics.csv, tensorboard/, config.json)"""
+    warmup: int = 5000
+    """transitions in the replay before the first update"""
+    checkpoint_interval: int = 50_000
+    """updates between checkpoints update_N.pt (and a resumable last.pt); one is also written
+    at the end"""
     env: str = PIANO
     """environment: piano, or gymnasium:ID (e.g. gymnasium:Pendulum-v1)"""
     piece: str = "twinkle"
@@ -96,10 +104,8 @@ class TrainConfig:
     """KEY=VALUE options of the env factory (e.g. n_steps_lookahead=10)"""
     steps: int = 1_000_000
     """environment steps to train for (over all envs)"""
-    warmup: int = 5000
-    """steps of uniform random actions before the first update"""
-    seed: int = 42
-    """seed of the weights, the updates, the env resets and the replay sampling"""
+    random_steps: int | None = None
+    """steps of uniform random actions before the policy acts (None: as many as warmup)"""
     num_envs: int = 1
     """environments stepped together (worker processes when more than 1)"""
     eval_interval: int = 10_000
@@ -108,97 +114,31 @@ class TrainConfig:
     """episodes per evaluation"""
     log_interval: int = 1000
     """steps between training scalars in TensorBoard"""
-    checkpoint_interval: int = 50_000
-    """steps between checkpoints (one is also written at the end)"""
-    replay_capacity: int = 1_000_000
-    """transitions the replay holds"""
-    out: str = "runs/train"
-    """run directory"""
     resume: bool = False
     """continue the run in --out from its last checkpoint"""
-    device: Literal["auto", "cpu", "cuda"] = "auto"
-    """torch device; auto picks cuda when available"""
     threads: int = 0
     """CPU threads of torch (0: torch's default); 1 is fastest on a shared or small CPU"""
-    demonstrations: tuple[str, ...] = ()
-    """bags of the graph performing the piece (e.g. the expert's) to learn from"""
-    bc_updates: int = 2000
-    """behaviour-cloning updates on the demonstrations before RL (with demonstrations)"""
-    demo_ratio: float = 0.5
-    """share of each DroQ batch drawn from the demonstrations (with demonstrations)"""
     network: NetworkConfig = field(default_factory=NetworkConfig)
     """architecture"""
     droq: DroQConfig = field(default_factory=DroQConfig)
     """learner hyperparameters"""
 
     def __post_init__(self):
-        positive = (
-            "steps",
-            "num_envs",
-            "eval_interval",
-            "eval_episodes",
-            "log_interval",
-            "checkpoint_interval",
-            "replay_capacity",
-        )
-        for name in positive:
+        super().__post_init__()
+        for name in ("steps", "num_envs", "eval_interval", "eval_episodes", "log_interval"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.threads < 0:
             raise ConfigError(f"threads must be >= 0, got {self.threads}")
-        if self.warmup < 0:
-            raise ConfigError(f"warmup must be >= 0, got {self.warmup}")
-        if self.bc_updates < 0:
-            raise ConfigError(f"bc_updates must be >= 0, got {self.bc_updates}")
-        if not 0.0 <= self.demo_ratio <= 1.0:
-            raise ConfigError(f"demo_ratio must be in [0, 1], got {self.demo_ratio}")
+        if self.random_steps is not None and self.random_steps < 0:
+            raise ConfigError(f"random_steps must be >= 0, got {self.random_steps}")
         if self.demonstrations and self.env != PIANO:
             raise ConfigError(f"demonstrations are bags of the piano graph, not of {self.env}")
 
 
-class _Means:
-    """Running means of scalars, kept as device tensors so logging never waits on the GPU."""
-
-    def __init__(self):
-        self.sums: dict[str, torch.Tensor] = {}
-        self.counts: dict[str, int] = {}
-
-    def add(self, values: dict[str, torch.Tensor]) -> None:
-        for name, value in values.items():
-            self.sums[name] = self.sums.get(name, 0.0) + value
-            self.counts[name] = self.counts.get(name, 0) + 1
-
-    def pop(self) -> dict[str, float]:
-        means = {name: float(self.sums[name]) / self.counts[name] for name in self.sums}
-        self.sums, self.counts = {}, {}
-        return means
-
-    def state(self) -> dict:
-        return {
-            "sums": {k: torch.as_tensor(v).cpu() for k, v in self.sums.items()},
-            "counts": dict(self.counts),
-        }
-
-    def restore(self, state: dict, device: torch.device) -> None:
-        self.sums = {k: v.to(device) for k, v in state["sums"].items()}
-        self.counts = dict(state["counts"])
-
-
-def resolve_device(name: str) -> torch.device:
-    """The torch device for ``auto``, ``cpu`` or ``cuda``.
-
-    Raises:
-        ConfigError: cuda asked for but not available.
-    """
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("--device cuda, but torch sees no CUDA device")
-    return torch.device(name)
-
-
 class Trainer:
-    """Owns the envs, the learner, the replay and the run directory of one training run.
+    """Steps the envs of one training run and feeds them to its :class:`Learner` (one replay
+    stream per env), which updates in line, evaluating and checkpointing on schedule.
 
     Args:
         config: the run.
@@ -207,18 +147,18 @@ class Trainer:
     def __init__(self, config: TrainConfig):
         self.config = config
         self.out = Path(config.out)
-        self.checkpoints = self.out / "checkpoints"
-        self.device = resolve_device(config.device)
         options = parse_options(config.env_options)
         self.envs = EnvBatch(config.env, config.piece, options, config.seed, config.num_envs)
         self.eval_env = make_env(config.env, config.piece, options, config.seed)
         layout, action_dim = self.envs.layout, self.envs.action_dim
-        self.agent = DroQ(
-            layout, action_dim, config.network, config.droq, config.seed, self.device
+        self.learner = Learner(
+            config, layout, action_dim, config.network, config.droq, config.num_envs
         )
-        self.replay = ReplayBuffer(layout, action_dim, config.replay_capacity, config.num_envs)
-        self.demonstrations = self._load_demonstrations() if config.demonstrations else None
-        self.rng = np.random.default_rng(config.seed)  # warm-up actions, replay sampling
+        self.learner.training_state = self._state
+        self.device = self.learner.device
+        if config.demonstrations:
+            self._load_demonstrations()
+        self.action_rng = np.random.default_rng(config.seed + 3)  # the random steps' actions
         self.explore = torch.Generator(self.device).manual_seed(config.seed + 2)
         self.step = 0
         n = config.num_envs
@@ -227,53 +167,33 @@ class Trainer:
         self.episode_return = [0.0] * n
         self.episode_actions: list[list[np.ndarray]] = [[] for _ in range(n)]
         self.finished_returns: list[float] = []
-        self.log_means, self.row_means = _Means(), _Means()
+
+    @property
+    def replay(self) -> ReplayBuffer:
+        """The learner's replay (a stream per env)."""
+        return self.learner.replay
+
+    @property
+    def demonstrations(self) -> ReplayBuffer | None:
+        """The demonstrations' replay, None without them."""
+        return self.learner.demonstrations
+
+    def sample(self) -> tuple[Transitions, int]:
+        """A DroQ batch, as :meth:`Learner.sample` draws it."""
+        return self.learner.sample()
 
     def start(self) -> None:
         """Begins a fresh run: writes config.json, clones the demonstrations, resets every env."""
         self._write_config()
-        if self.demonstrations is not None:
-            self.pretrain()
+        self.learner.pretrain()
         self._rebuild_episodes()
-
-    def pretrain(self) -> dict[str, float]:
-        """``config.bc_updates`` behaviour-cloning updates on the demonstrations.
-
-        Returns:
-            The mean critic_loss, q and bc_loss of the updates (empty without updates).
-        """
-        means = _Means()
-        for _ in range(self.config.bc_updates):
-            batch = self.demonstrations.sample(self.config.droq.batch_size, self.rng)
-            means.add(self.agent.pretrain(self.agent.batch(vars(batch))))
-        return means.pop()
-
-    def sample(self) -> tuple[Transitions, int]:
-        """A DroQ batch, ``demo_ratio`` of it (its first rows, counted by the int returned with
-        it) from the demonstrations when there are some."""
-        size, ratio = self.config.droq.batch_size, self.config.demo_ratio
-        return sample_mixed(self.replay, self.demonstrations, size, ratio, self.rng)
-
-    def sample_utd(self) -> tuple[list[Batch], int]:
-        """The ``utd_ratio`` batches of one DroQ update, and the demonstrated rows of each."""
-        samples = [self.sample() for _ in range(self.config.droq.utd_ratio)]
-        return [self.agent.batch(vars(batch)) for batch, _ in samples], samples[-1][1]
 
     def resume(self, payload: dict) -> None:
         """Restores a training checkpoint and rebuilds the episodes in progress."""
-        path = self.checkpoints / "last.pt"
         state = payload["training"]
-        checkpoint.load_weights(self.agent.actor, payload["actor"], path, "actor")
-        try:
-            self.agent.load_state_dict(state["agent"])
-        except (KeyError, RuntimeError, ValueError) as error:
-            raise CheckpointError(f"{path}: the learner state does not fit: {error}") from None
-        try:
-            self.replay.load(self.checkpoints / state["replay"])
-        except ReplayError as error:
-            raise CheckpointError(f"{path}: {error}") from None
-        self.rng.bit_generator.state = state["rng"]
-        self.explore.set_state(state["explore"])
+        self.learner.restore(payload)
+        self.action_rng.bit_generator.state = state["action_rng"]
+        self.explore.set_state(portable_generator_state(self.explore, state["explore"], "explore"))
         self.step = state["step"]
         episodes = state["episodes"]
         self.obs[...] = episodes["obs"].numpy()
@@ -281,31 +201,23 @@ class Trainer:
         self.episode_return = list(episodes["return"])
         self.episode_actions = [list(a.numpy()) for a in episodes["actions"]]
         self.finished_returns = list(state["finished_returns"])
-        self.log_means.restore(state["log_means"], self.device)
-        self.row_means.restore(state["row_means"], self.device)
-        self._truncate_metrics()
+        self.learner.truncate_metrics(METRICS, self.step)
         self._write_config()
         self._rebuild_episodes(expected=self.obs.copy())
+        print(f"train: resumed from step {self.step} ({self.learner.updates} updates)")
 
     def run(self, writer: SummaryWriter) -> None:
         """Trains until ``config.steps``, evaluating, logging and checkpointing on schedule."""
-        config = self.config
-        progress = tqdm(
-            total=config.steps, initial=self.step, unit="step", disable=None, dynamic_ncols=True
-        )
+        config, learner = self.config, self.learner
+        progress = learner.progress(config.steps, self.step, "step")
         clock, clock_step = time.perf_counter(), self.step
         while self.step < config.steps:
             before = self.step
             self._env_step()
-            if self.step >= config.warmup and len(self.replay):
-                for _ in range(config.num_envs):
-                    info = self.agent.update(*self.sample_utd())
-                    self.log_means.add(info)
-                    self.row_means.add(info)
+            checkpoint_due = learner.ready() and learner.learn(config.num_envs)
             progress.update(self.step - before)
             if _crossed(before, self.step, config.log_interval):
-                for name, value in self.log_means.pop().items():
-                    writer.add_scalar(f"train/{name}", value, self.step)
+                learner.write_scalars(writer, self.step)
             if _crossed(before, self.step, config.eval_interval) or self.step >= config.steps:
                 rate = (self.step - clock_step) / (time.perf_counter() - clock)
                 row = self._evaluate_and_record(writer, rate)
@@ -313,23 +225,29 @@ class Trainer:
                 progress.set_postfix(
                     eval_return=f"{row['eval_episode_return']:.1f}", key_f1=f"{row['key_f1']:.3f}"
                 )
-            if _crossed(before, self.step, config.checkpoint_interval) or (
-                self.step >= config.steps
-            ):
-                self.save()
+                # a line per evaluation, for a log where no bar shows
+                f1 = "" if math.isnan(row["key_f1"]) else f", key F1 {row['key_f1']:.3f}"
+                progress.write(
+                    f"train: step {self.step}/{config.steps}, {learner.updates} updates: eval "
+                    f"return {row['eval_episode_return']:.2f}{f1}, {rate:.1f} steps/s",
+                    file=sys.stdout,
+                )
+            if checkpoint_due or self.step >= config.steps:
+                learner.save_checkpoint()
         progress.close()
 
-    def save(self) -> None:
-        """Writes the replay file, then ``last.pt`` naming it, then drops older replay files."""
-        replay_name = f"replay-{self.step:012d}.npz"
-        self.replay.save(self.checkpoints / replay_name)
-        training = {
+    def close(self) -> None:
+        """Closes the environments."""
+        self.envs.close()
+        self.eval_env.close()
+
+    def _state(self) -> dict:
+        """The run's part of last.pt beside the learner's: the envs' episodes and the clocks."""
+        return {
             "config": to_dict(self.config),
             "step": self.step,
-            "agent": self.agent.state_dict(),
-            "rng": self.rng.bit_generator.state,
+            "action_rng": self.action_rng.bit_generator.state,
             "explore": self.explore.get_state(),
-            "replay": replay_name,
             "episodes": {
                 "obs": torch.from_numpy(self.obs.copy()),
                 "index": list(self.episode_index),
@@ -340,37 +258,17 @@ class Trainer:
                 ],
             },
             "finished_returns": list(self.finished_returns),
-            "log_means": self.log_means.state(),
-            "row_means": self.row_means.state(),
         }
-        checkpoint.save(
-            self.checkpoints / "last.pt", {**self.agent.policy.payload(), "training": training}
-        )
-        for old in self.checkpoints.glob("replay-*.npz"):
-            if old.name != replay_name:
-                old.unlink()
 
-    def close(self) -> None:
-        """Closes the environments."""
-        self.envs.close()
-        self.eval_env.close()
-
-    def _load_demonstrations(self) -> ReplayBuffer:
+    def _load_demonstrations(self) -> None:
         physics = self.eval_env.unwrapped.physics
         try:
-            replay, loaded = load_demonstrations(
-                self.config.demonstrations,
-                self.envs.layout,
-                physics.joint_names,
-                physics.ctrl_range,
-                self.config.replay_capacity,
-            )
+            loaded = self.learner.load_demonstrations(physics.joint_names, physics.ctrl_range)
         except ValueError as error:  # the assembler's: an observation it cannot rebuild
             raise ConfigError(f"cannot learn from demonstrations: {error}") from None
         for bag, _, damage in loaded:
             if damage:
                 warnings.warn(f"{bag}: {damage}; learning from the readable part", stacklevel=2)
-        return replay
 
     def _write_config(self) -> None:
         text = json.dumps(to_dict(self.config), indent=2)
@@ -378,10 +276,14 @@ class Trainer:
 
     def _env_step(self) -> None:
         config, n = self.config, self.config.num_envs
-        if self.step < config.warmup:
-            actions = self.rng.uniform(-1.0, 1.0, (n, self.envs.action_dim)).astype(np.float32)
+        random_steps = config.warmup if config.random_steps is None else config.random_steps
+        if self.step < random_steps:
+            shape = (n, self.envs.action_dim)
+            actions = self.action_rng.uniform(-1.0, 1.0, shape).astype(np.float32)
         else:
-            actions = self.agent.policy.act(self.obs, deterministic=False, generator=self.explore)
+            actions = self.learner.agent.policy.act(
+                self.obs, deterministic=False, generator=self.explore
+            )
         next_obs, rewards, terminated, truncated = self.envs.step(actions)
         seeds = {}
         for i in range(n):
@@ -422,7 +324,7 @@ class Trainer:
 
     def _evaluate(self) -> dict[str, float]:
         """Deterministic episodes on the eval env: return, key and pedal P/R/F1 (means)."""
-        policy, layout = self.agent.policy, self.envs.layout
+        policy, layout = self.learner.agent.policy, self.envs.layout
         scores = []
         for episode in range(self.config.eval_episodes):
             seed = episode_seed(self.config.seed, EVAL, self.step, episode)
@@ -456,39 +358,15 @@ class Trainer:
 
     def _evaluate_and_record(self, writer: SummaryWriter, steps_per_second: float) -> dict:
         row = dict.fromkeys(METRICS, math.nan)
-        row.update(self.row_means.pop())
+        row.update(self.learner.row_means.pop())
         row.update(self._evaluate())
         row["step"] = self.step
         row["steps_per_second"] = steps_per_second
         if self.finished_returns:
             row["train_episode_return"] = float(np.mean(self.finished_returns))
         self.finished_returns = []
-        for name in METRICS[1:]:
-            if not math.isnan(row[name]):
-                group = "eval" if name.startswith(("eval", "key", "sustain")) else "train"
-                writer.add_scalar(f"{group}/{name}", row[name], self.step)
-        writer.flush()
-        path = self.out / "metrics.csv"
-        new = not path.exists()
-        with path.open("a", newline="") as file:
-            out = csv.DictWriter(file, METRICS)
-            if new:
-                out.writeheader()
-            out.writerow({k: row[k] for k in METRICS})
+        self.learner.write_row(writer, METRICS, row)
         return row
-
-    def _truncate_metrics(self) -> None:
-        """Drops the rows written after the checkpoint (a killed run may have logged some)."""
-        path = self.out / "metrics.csv"
-        if not path.exists():
-            return
-        with path.open(newline="") as file:
-            rows = [r for r in csv.DictReader(file) if int(float(r["step"])) <= self.step]
-        text = io.StringIO()
-        out = csv.DictWriter(text, METRICS)
-        out.writeheader()
-        out.writerows(rows)
-        checkpoint.atomic_write(path, lambda f: f.write(text.getvalue().encode()))
 
 
 def _crossed(before: int, after: int, interval: int) -> bool:

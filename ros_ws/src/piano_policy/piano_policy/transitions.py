@@ -60,6 +60,11 @@ class TransitionAssembler:
         self.next_step = 0
         self.transitions = 0
         self.episodes = 0
+        self.received = 0
+        """Steps whose reward arrived (the sim publishes one per step)."""
+        self._played = {}  # episode -> steps known played: END's step, else the last reward's
+        self._ended = set()
+        self._stored = {}  # episode -> its transitions in the replay
         self._flushing = False
         self._finished = -1  # episodes up to this one are done; late parts of them are dropped
 
@@ -83,13 +88,36 @@ class TransitionAssembler:
         self._feed()
 
     def add_reward(self, msg):
-        self.rewards[(msg.episode, msg.step)] = float(msg.total)
+        self.received += 1
+        if msg.episode not in self._ended:
+            self._played[msg.episode] = max(self._played.get(msg.episode, 0), msg.step + 1)
+        if msg.episode > self._finished:
+            self.rewards[(msg.episode, msg.step)] = float(msg.total)
         self._feed()
 
     def add_episode(self, msg):
         if msg.event == END_EVENT:
-            self.ends[msg.episode] = (msg.step, bool(msg.terminated))
+            self._ended.add(msg.episode)
+            self._played[msg.episode] = msg.step
+            if msg.episode > self._finished:
+                self.ends[msg.episode] = (msg.step, bool(msg.terminated))
         self._feed()
+
+    @property
+    def published(self):
+        """Transitions the graph played, as far as known: each ended episode's END step, and
+        the steps of the others up to the last reward seen."""
+        return sum(self._played.values())
+
+    @property
+    def dropped(self):
+        """Transitions of finished episodes (ended, moved on from or flushed) that did not
+        reach the replay."""
+        return sum(
+            steps - self._stored.get(episode, 0)
+            for episode, steps in self._played.items()
+            if episode <= self._finished
+        )
 
     def flush(self):
         """No more messages will come (the end of a bag): skip the steps that lack a part."""
@@ -136,6 +164,7 @@ class TransitionAssembler:
             for table in (self.observations, self.actions, self.rewards):
                 del table[key]
             self.transitions += 1
+            self._stored[self.episode] = self._stored.get(self.episode, 0) + 1
             self.next_step += 1
 
     def _skip_gap(self):
@@ -213,7 +242,7 @@ def load_demonstrations(
     """A replay of its own holding the transitions of recorded bags (e.g. the expert's).
 
     Args:
-        bags: the bags, fed in order to one stream.
+        bags: the bags, each to a stream of its own (every bag numbers its episodes from 0).
         layout, joint_names, ctrl_range: the learner's observation layout, joint order and
             actuator ranges.
         capacity: transitions the replay holds.
@@ -225,7 +254,10 @@ def load_demonstrations(
     Raises:
         BagError: a bag is unreadable or gives no transition.
     """
-    replay = ReplayBuffer(layout, len(ctrl_range), capacity)
-    assembler = TransitionAssembler(replay, joint_names, ctrl_range)
-    loaded = [(str(bag), *load_bag(bag, assembler, namespace)) for bag in bags]
+    replay = ReplayBuffer(layout, len(ctrl_range), capacity, len(bags))
+    loaded = [
+        (str(bag), *load_bag(bag, TransitionAssembler(replay, joint_names, ctrl_range, i),
+                             namespace))
+        for i, bag in enumerate(bags)
+    ]  # fmt: skip
     return replay, loaded

@@ -14,6 +14,7 @@ from piano_policy import checkpoint
 from piano_policy.checkpoint import CheckpointError
 from piano_policy.config import to_dict
 from piano_policy.droq import DroQConfig
+from piano_policy.learner import LearnerConfig
 from piano_policy.networks import NetworkConfig
 from piano_policy.policy import Policy
 from piano_policy.train import TrainConfig, main, parse_config
@@ -61,10 +62,14 @@ def test_every_config_field_is_a_flag_with_its_docstring_and_default(capsys):
     result = capsys.readouterr()
     assert result.out.startswith("usage: train")
     text = one_line(result.out)
-    for cls in (TrainConfig, NetworkConfig, DroQConfig):
-        defaults = cls()
+    # TrainConfig's own fields and those it inherits from LearnerConfig (shared with the node)
+    for cls in (TrainConfig, LearnerConfig, NetworkConfig, DroQConfig):
+        defaults = TrainConfig() if cls is LearnerConfig else cls()
         docs = {p.arg_name: p.description for p in docstring_parser.parse_from_object(cls).params}
         for field in dataclasses.fields(cls):
+            redeclared = cls is LearnerConfig and field.name in TrainConfig.__annotations__
+            if field.name not in cls.__annotations__ or redeclared:
+                continue  # documented where train declares it
             value = getattr(defaults, field.name)
             if dataclasses.is_dataclass(value):
                 continue
@@ -91,11 +96,18 @@ def test_pendulum_run_through_the_cli_leaves_a_checkpoint_and_metrics_then_resum
     )
     assert resumed.returncode == 0, resumed.stderr
     assert [int(r["step"]) for r in rows(out)] == [150, 300, 450]
+    # progress: a line per evaluation; the resume says where it starts
+    assert "train: step 150/300, 100 updates: eval return" in result.stdout
+    assert "train: resumed from step 300 (250 updates)" in resumed.stdout
+    assert "train: step 450/450, 400 updates" in resumed.stdout
     state = checkpoint.load(out / "checkpoints" / "last.pt")
     assert state["training"]["step"] == 450
+    # updates start at 50 transitions, after step 51: policies after 250 and 400 updates
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
         "last.pt",
-        "replay-000000000450.npz",
+        "replay-400.npz",
+        "update_250.pt",
+        "update_400.pt",
     ]
     policy = Policy.from_checkpoint(out / "checkpoints" / "last.pt")
     assert policy.act(np.zeros(3, np.float32)).shape == (1,)
@@ -199,3 +211,18 @@ def test_a_checkpoint_of_the_version_before_utd_ratio_is_refused_with_the_reason
     checkpoint.save(tmp_path / "checkpoints" / "last.pt", {"training": {"config": config}})
     with pytest.raises(CheckpointError, match="another version.*updates_per_step"):
         parse_config(["--out", str(tmp_path), "--resume"])
+
+
+def test_a_run_saved_on_another_kind_of_device_resumes_here(tmp_path):
+    out = tmp_path / "run"
+    assert main([*PENDULUM, "--steps", "60", "--eval-interval", "60", "--out", str(out)]) == 0
+    last = out / "checkpoints" / "last.pt"
+    payload = checkpoint.load(last)
+    # the generators' states as a CUDA run saves them (Philox seed and offset, 16 bytes)
+    cuda_state = torch.arange(16, dtype=torch.uint8)
+    payload["training"]["explore"] = cuda_state
+    payload["training"]["agent"]["generator"] = cuda_state
+    checkpoint.save(last, payload)
+    with pytest.warns(UserWarning, match="saved on another kind of device"):
+        assert main(["--out", str(out), "--resume", "--steps", "80", "--device", "cpu"]) == 0
+    assert checkpoint.load(last)["training"]["step"] == 80
