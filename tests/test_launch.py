@@ -17,6 +17,7 @@ from piano_graph.launch_file import LaunchFileError, declared_arguments, load
 PERFORMANCE = Path(__file__).resolve().parents[1] / (
     "ros_ws/src/piano_graph/launch/performance.launch.yaml"
 )
+TRAINING = PERFORMANCE.with_name("training.launch.yaml")
 STARTED = re.compile(r"\[launch\] started (\S+) \(pid (\d+)\)")
 
 
@@ -188,6 +189,25 @@ def test_the_performance_file_chooses_the_player_and_moves_the_graph_with_its_na
     recorder = moved[0].arguments
     assert recorder[recorder.index("--namespace") + 1] == "/g0/piano"
     assert expert[0].arguments[expert[0].arguments.index("--namespace") + 1] == "/piano"
+
+
+def test_the_training_file_starts_one_learner_and_a_graph_per_namespace():
+    nodes = load(TRAINING, {"graphs": "3", "piece": "twinkle", "samples_per_insert": "1.0"})
+    learner, graphs = nodes[0], nodes[1:]
+    assert (learner.executable, learner.namespace) == ("learner_node", None)
+    assert dict(learner.parameters)["graphs"] == "[/g0,/g1,/g2]"
+    assert dict(learner.parameters)["samples_per_insert"] == "1.0"
+    assert [(n.namespace, n.executable) for n in graphs] == [
+        (f"/g{k}", executable)
+        for k in range(3)
+        for executable in ("score_node", "policy_node", "sim_node")
+    ]
+    for k, policy in enumerate(n for n in graphs if n.executable == "policy_node"):
+        parameters = dict(policy.parameters)
+        assert parameters["follow"] == "/piano/checkpoint" and parameters["seed"] == str(k)
+        assert parameters["hold_topic"] == "/piano/learner/hold"
+    assert len(load(TRAINING, {"graphs": "8"})) == 1 + 3 * 8
+    assert [n.namespace for n in load(TRAINING, {"learner": "false"})] == ["/g0"] * 3
 
 
 def test_ros2_launch_shows_the_arguments_and_prints_the_command_lines(graph):
