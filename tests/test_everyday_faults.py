@@ -47,6 +47,18 @@ def test_sim_node_refuses_a_bad_parameter_in_one_line(graph, parameter, problem)
     assert line.startswith("sim_node: ") and problem in line, line
 
 
+@pytest.mark.parametrize(
+    "parameter, problem",
+    [("lookahead:=-1", "lookahead must be >= 0, got -1"),
+     ("encoder:=transformer", "unknown encoder 'transformer'")],
+)  # fmt: skip
+def test_policy_node_refuses_a_bad_parameter_in_one_line(graph, parameter, problem):
+    policy = graph.ros2("run", "piano_policy", "policy_node", *ros_args(parameter))
+    assert policy.wait(timeout=60) == 2, policy.output
+    (line,) = node_lines(policy)
+    assert line.startswith("policy_node: ") and problem in line, line
+
+
 def test_the_sims_start_says_what_it_waits_for_and_refuses_a_bad_period(graph):
     sim = graph.ros2("run", "piano_sim", "sim_node", *ros_args("wait_for_subscribers:=2"))
     sim.wait_for(
@@ -157,19 +169,20 @@ def test_the_evaluator_names_an_episode_whose_start_it_missed_and_scores_the_nex
     assert "sustain F1 n/a" in evaluator.output  # twinkle has no pedal
 
 
-def test_a_file_that_is_not_a_checkpoint_is_refused_in_one_line(graph, tmp_path):
+def test_a_file_that_is_not_a_checkpoint_is_refused_in_one_line_and_the_node_serves(
+    graph, tmp_path
+):
     notes = tmp_path / "notes.txt"
     notes.write_text("the weights are on the other laptop\n")
     reason = f"checkpoint {notes} is not a torch checkpoint file"
-    refused = graph.ros2("run", "piano_policy", "policy_node", *ros_args(f"checkpoint:={notes}"))
-    assert refused.wait(timeout=60) == 2
-    assert node_lines(refused) == [f"policy_node: {reason}"]
-    playing = graph.ros2("run", "piano_policy", "policy_node")
-    playing.wait_for("no checkpoint", timeout=60)
+    playing = graph.ros2("run", "piano_policy", "policy_node", *ros_args(f"checkpoint:={notes}"))
+    playing.wait_for("instead: playing a freshly initialised", timeout=60)
+    assert f"checkpoint refused: {reason}\n" in playing.output
     answer = graph.run("ros2", "param", "set", "/policy_node", "checkpoint", str(notes))
     assert answer.returncode == 1
     assert answer.stdout.strip() == f"Setting parameter failed: {reason}"
     playing.wait_for(f"refused, the current network keeps playing: {reason}", timeout=10)
+    assert playing.popen.poll() is None and "Traceback" not in playing.output
 
 
 def test_playing_a_damaged_bag_exits_with_2_as_info_does(graph, ros_node, tmp_path):

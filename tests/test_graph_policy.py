@@ -179,3 +179,107 @@ def test_checkpoint_swap_between_steps_and_refusals(graph, ros_node, env, tmp_pa
         assert reason in refused.stdout.lower(), refused.stdout
     play(2, second)  # the current network keeps playing
     assert node.popen.poll() is None
+
+
+def start_graph(graph, piece, *sim_args, policy_args=()):
+    """Score, policy and sim nodes playing `piece`: the policy node (seed 3)."""
+    graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={piece}")
+    policy = graph.ros2("run", "piano_policy", "policy_node", "--ros-args", "-p", "seed:=3",
+                        *policy_args)  # fmt: skip
+    sim = graph.ros2("run", "piano_sim", "sim_node", "--ros-args", *sim_args)
+    return policy, sim
+
+
+def listen(ros_node, kind, topic):
+    """The messages of `topic` as they come (with its publishers' history where they keep one)."""
+    from piano_graph.ros_graph import EPISODE_QOS, STEP_HISTORY_QOS
+
+    received = []
+    qos = EPISODE_QOS if topic.endswith("episode") else STEP_HISTORY_QOS
+    ros_node.create_subscription(kind, topic, received.append, qos)
+    return received
+
+
+def test_the_second_episode_plays_to_its_end(graph, ros_node):
+    from piano_interfaces.msg import EpisodeEvent, HandCommand
+
+    short = _truncated_piece(graph.tmp_path / "short.mid", 20)
+    commands = listen(ros_node, HandCommand, "/piano/command")
+    events = listen(ros_node, EpisodeEvent, "/piano/episode")
+    _, sim = start_graph(graph, graph.tmp_path / "short.mid")  # the sim's default: run on
+    assert ros_node.spin_until(
+        lambda: 1 in [e.episode for e in events if e.event == EpisodeEvent.END], timeout=120
+    ), sim.output
+    assert ros_node.spin_until(lambda: (1, short - 1) in [(c.episode, c.step) for c in commands])
+    assert "rejected" not in sim.output.replace("0 commands rejected", "")
+    by_episode = {}
+    for command in commands:
+        by_episode.setdefault(command.episode, {})[command.step] = list(command.position)
+    assert sorted(by_episode[1]) == list(range(short))
+    # the same start, the same deterministic network: the second episode is the first again,
+    # so its step 0 saw the joints of the reset, not those of the first episode's end
+    assert by_episode[1] == by_episode[0]
+
+
+def test_a_start_up_checkpoint_that_does_not_fit_is_refused_and_a_fresh_network_plays(
+    graph, ros_node, env
+):
+    from piano_interfaces.msg import EpisodeEvent, HandCommand
+    from piano_policy.layout import ObservationLayout
+    from piano_policy.networks import NetworkConfig
+    from piano_policy.policy import Policy
+    from piano_sim.hands import joint_names
+    from piano_sim.observation import observation_space
+
+    # of the reduced action space, as the graph, but of lookahead 5 where the score's is 10
+    reduced = ObservationLayout.from_space(observation_space(5, len(joint_names(True)) // 2))
+    Policy.fresh(reduced, NetworkConfig(), seed=1, action_dim=39).save(graph.tmp_path / "l5.pt")
+    short = _truncated_piece(graph.tmp_path / "short.mid", 20)
+    commands = listen(ros_node, HandCommand, "/piano/command")
+    events = listen(ros_node, EpisodeEvent, "/piano/episode")
+    reduced_args = ("-p", "reduced_action_space:=true")
+    policy, sim = start_graph(
+        graph, graph.tmp_path / "short.mid", *reduced_args, "-p", "max_episodes:=1",
+        policy_args=(*reduced_args, "-p", f"checkpoint:={graph.tmp_path / 'l5.pt'}"),
+    )  # fmt: skip
+    policy.wait_for(r"checkpoint refused: .*l5.pt is for observations of 679 values .* but the "
+                    r"graph's have 1124 values .* \(lookahead 10, reduced_action_space True",
+                    timeout=60)  # fmt: skip
+    policy.wait_for("instead: playing a freshly initialised rnn network", timeout=10)
+    assert ros_node.spin_until(
+        lambda: any(e.event == EpisodeEvent.END for e in events), timeout=120
+    ), sim.output
+    assert ros_node.spin_until(lambda: any(c.step == short - 1 for c in commands))
+    # the fresh network acts on the reduced action space: every command taken, none rejected
+    sim.wait_for("episode 0 ended after .* steps; 0 commands rejected", timeout=10)
+    assert {c.step for c in commands} == set(range(short))
+    assert {len(c.position) for c in commands} == {39}
+    assert policy.popen.poll() is None and "Traceback" not in policy.output
+
+
+def test_the_node_holds_its_commands_while_told_and_the_sim_waits(graph, ros_node):
+    from std_msgs.msg import Bool
+
+    from piano_graph.ros_graph import EPISODE_QOS
+    from piano_interfaces.msg import EpisodeEvent, HandCommand, RewardTerms
+
+    short = _truncated_piece(graph.tmp_path / "short.mid", 20)
+    hold = ros_node.create_publisher(Bool, "/learner/hold", EPISODE_QOS)
+    hold.publish(Bool(data=True))  # latched: the node learns it whenever it joins
+    commands = listen(ros_node, HandCommand, "/piano/command")
+    rewards = listen(ros_node, RewardTerms, "/piano/reward")
+    events = listen(ros_node, EpisodeEvent, "/piano/episode")
+    policy, sim = start_graph(graph, graph.tmp_path / "short.mid", "-p", "max_episodes:=1",
+                              policy_args=("-p", "hold_topic:=/learner/hold"))  # fmt: skip
+    assert ros_node.spin_until(lambda: hold.get_subscription_count() > 0, timeout=60)
+    assert ros_node.spin_until(lambda: events, timeout=60), sim.output  # the episode started
+    # held: the state of step 0 is published again and again (republish_period 1 s), unanswered
+    ros_node.spin_until(lambda: False, timeout=3.0)
+    assert commands == [] and rewards == [], policy.output
+    hold.publish(Bool(data=False))
+    assert ros_node.spin_until(
+        lambda: any(e.event == EpisodeEvent.END for e in events), timeout=60
+    ), sim.output
+    assert ros_node.spin_until(lambda: any(c.step == short - 1 for c in commands))
+    assert [c.step for c in commands] == list(range(short))  # the held one once, then the rest
+    sim.wait_for("episode 0 ended after .* steps; 0 commands rejected", timeout=10)

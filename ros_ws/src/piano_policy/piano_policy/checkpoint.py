@@ -88,7 +88,11 @@ def _unloadable(path: Path, magic: bytes, error: Exception) -> str:
 
 
 def policy_spec(
-    payload: dict[str, Any], path, layout: ObservationLayout | None, network: NetworkConfig | None
+    payload: dict[str, Any],
+    path,
+    layout: ObservationLayout | None,
+    network: NetworkConfig | None,
+    action_dim: int | None = None,
 ) -> tuple[ObservationLayout, NetworkConfig, int]:
     """The checkpoint's (layout, network, action_dim), checked against the expected ones.
 
@@ -97,6 +101,7 @@ def policy_spec(
         path: its file, for messages.
         layout: the observation layout the caller will feed, or None to accept any.
         network: the architecture the caller expects, or None to accept any.
+        action_dim: the action size the caller expects, or None to accept any.
 
     Raises:
         CheckpointError: the policy part is malformed or does not match.
@@ -104,9 +109,13 @@ def policy_spec(
     try:
         saved_layout = ObservationLayout.from_dict(payload["layout"])
         saved_network = from_dict(NetworkConfig, payload["network"])
-        action_dim = int(payload["action_dim"])
+        saved_action_dim = int(payload["action_dim"])
     except (KeyError, TypeError, ValueError, LayoutError, ConfigError) as error:
         raise CheckpointError(f"{path} has no valid policy description: {error}") from None
+    if action_dim is not None and action_dim != saved_action_dim:
+        raise CheckpointError(
+            f"{path} acts on {saved_action_dim} actuators, but these have {action_dim}"
+        )
     if layout is not None and layout != saved_layout:
         raise CheckpointError(
             f"{path} is for observations of {saved_layout.describe()}, but these have "
@@ -119,7 +128,7 @@ def policy_spec(
             if getattr(saved_network, name) != getattr(network, name)
         )
         raise CheckpointError(f"{path} has another architecture: {differences}")
-    return saved_layout, saved_network, action_dim
+    return saved_layout, saved_network, saved_action_dim
 
 
 def load_weights(module: torch.nn.Module, state: Any, path, what: str) -> None:

@@ -6,9 +6,15 @@ observation when it includes the previous action and reward. A step is ready whe
 are there; parts arrive in any order. Parts that never complete a step are forgotten oldest
 first, by arrival: a sim started again begins again at episode 0, step 0, stamp 0, below what
 the old one left. No rclpy here: messages are read by attribute.
+
+A stamp does not name one state: the final state of an episode and step 0 of the next share
+the sim time of that instant. Each topic keeps its order, so the n-th distinct keyboard state of
+a stamp takes the n-th distinct joint state of that stamp; a state published again (the same
+step, the same joints) counts once. The latest step of a stamp seen again (a sim started again
+at that stamp) takes the newest joints of the stamp.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -17,6 +23,15 @@ from piano_sim.goal import goal_window
 from piano_sim.observation import build_observation
 
 KEPT_PARTS = 64
+
+
+@dataclass
+class StampStates:
+    """The distinct states published at one stamp, each stream in its arrival order."""
+
+    keys: list = field(default_factory=list)  # (episode, step) of its keyboard states
+    joints: list = field(default_factory=list)  # its joint positions
+    asking: tuple | None = None  # the latest step, seen again: it takes newer joints
 
 
 @dataclass
@@ -45,16 +60,25 @@ class ObservationJoiner:
         # parts of steps that never complete (the sim stopped, a state published again after
         # its answer) are forgotten after these many newer ones
         self._steps = RecentArrivals(KEPT_PARTS)
-        self._joints_by_stamp = RecentArrivals(KEPT_PARTS)
+        self._stamps = RecentArrivals(KEPT_PARTS)
         self._rewards = RecentArrivals(KEPT_PARTS)
         self.last_command = {}  # episode -> the command of its last answered step
 
     def add_keyboard(self, msg):
         key = (msg.episode, msg.step)
-        self._step(key).keyboard = msg
-        joints = self._joints_by_stamp.pop(stamp_ns(msg.header.stamp))
-        if joints is not None:
-            self._step(key).joints = joints
+        state = self._step(key)
+        state.keyboard = msg
+        at = self._at(msg.header.stamp)
+        if key not in at.keys:
+            at.keys.append(key)
+            index = len(at.keys) - 1
+        elif key == at.keys[-1]:
+            at.asking = key
+            index = max(len(at.keys), len(at.joints)) - 1
+        else:
+            index = at.keys.index(key)
+        if 0 <= index < len(at.joints):
+            state.joints = at.joints[index]
 
     def add_joint_state(self, msg):
         if self._joint_index is None or len(msg.name) != len(self._joint_index):
@@ -64,12 +88,15 @@ class ObservationJoiner:
                 raise ValueError(f"joint_states lacks joints {missing[:4]}...")
             self._joint_index = np.array([position[name] for name in self.joint_names])
         joints = np.asarray(msg.position, dtype=np.float64)[self._joint_index]
-        stamp = stamp_ns(msg.header.stamp)
-        for state in self._steps.values():
-            if state.keyboard is not None and stamp_ns(state.keyboard.header.stamp) == stamp:
-                state.joints = joints
-                return
-        self._joints_by_stamp.put(stamp, joints)
+        at = self._at(msg.header.stamp)
+        if any(np.array_equal(joints, known) for known in at.joints):
+            return  # a state published again
+        at.joints.append(joints)
+        index = len(at.joints) - 1
+        key = at.keys[index] if index < len(at.keys) else at.asking
+        state = self._steps.get(key) if key is not None else None
+        if state is not None:
+            state.joints = joints
 
     def add_goal(self, msg, arrays):
         self._step((msg.episode, msg.step)).goal = arrays
@@ -106,6 +133,11 @@ class ObservationJoiner:
             self._steps.pop(key)
             out.append((episode, step, observation))
         return out
+
+    def _at(self, stamp) -> StampStates:
+        key = stamp_ns(stamp)
+        states = self._stamps.get(key)
+        return states if states is not None else self._stamps.put(key, StampStates())
 
     def _step(self, key) -> StepState:
         state = self._steps.get(key)

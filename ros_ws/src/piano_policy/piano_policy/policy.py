@@ -47,6 +47,7 @@ class Policy:
         layout: ObservationLayout | None = None,
         network: NetworkConfig | None = None,
         device: str | torch.device = "cpu",
+        action_dim: int | None = None,
     ) -> "Policy":
         """The policy of a checkpoint (a training checkpoint or one from :meth:`save`).
 
@@ -55,13 +56,14 @@ class Policy:
             layout: the layout of the observations that will be fed; None accepts any.
             network: the expected architecture; None accepts any.
             device: where to run the actor.
+            action_dim: the expected action size; None accepts any.
 
         Raises:
-            CheckpointError: unreadable, corrupt, or another layout or architecture.
+            CheckpointError: unreadable, corrupt, or another layout, architecture or action size.
         """
         payload = checkpoint.load(path)
         saved_layout, saved_network, action_dim = checkpoint.policy_spec(
-            payload, path, layout, network
+            payload, path, layout, network, action_dim
         )
         policy = cls.fresh(saved_layout, saved_network, 0, action_dim, device)
         checkpoint.load_weights(policy.actor, payload.get("actor"), path, "actor")

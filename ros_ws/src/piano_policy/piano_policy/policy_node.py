@@ -4,8 +4,12 @@ It joins the sim's state and the score's goal of each (episode, step) into the e
 observation (piano_sim.observation.build_observation), runs the actor and publishes the
 HandCommand of that step in actuator units. `ros2 param set /policy_node checkpoint PATH`
 swaps the network between two steps; a checkpoint that does not load, or is of another
-architecture or observation size, is refused with the reason and the current network keeps
-playing. With `follow` set, it loads each checkpoint path announced on that topic.
+architecture, observation layout or action size, is refused with the reason and the current
+network keeps playing. A checkpoint given at start-up is checked against the graph its
+parameters describe (lookahead, reduced_action_space, action_reward_observation) in the same
+way; refused, a freshly initialised network plays. With `follow` set, it loads each checkpoint
+path announced on that topic. With `hold_topic` set, it holds its commands back while the last
+std_msgs/Bool on that topic is True (the lockstep sim waits) and sends them once it is False.
 """
 
 import dataclasses
@@ -15,7 +19,7 @@ import torch
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
 
 from piano_graph import goal_message, ros_graph
 from piano_graph.joining import is_restart
@@ -23,6 +27,7 @@ from piano_graph.parameters import config_parameters
 from piano_graph.player_topics import create_player_endpoints
 from piano_interfaces.msg import HandCommand, RewardTerms
 from piano_policy.checkpoint import CheckpointError
+from piano_policy.config import ConfigError
 from piano_policy.graph_state import ObservationJoiner
 from piano_policy.layout import ObservationLayout
 from piano_policy.networks import NetworkConfig
@@ -39,7 +44,7 @@ class PolicyNodeConfig:
     """Options of the policy node; one ROS parameter each."""
 
     checkpoint: str = ""
-    """The checkpoint to play; empty: a freshly initialised network (says so)."""
+    """The checkpoint to play; empty, or refused: a freshly initialised network (says so)."""
     deterministic: bool = True
     """Act with tanh(mean); otherwise sample, seeded by `seed`."""
     seed: int = 0
@@ -47,13 +52,20 @@ class PolicyNodeConfig:
     encoder: str = "rnn"
     """The encoder of a fresh network (mlp, rnn, gru, lstm, attention)."""
     lookahead: int = 10
-    """L of a fresh network's observation."""
+    """L of the score node's goal windows; a checkpoint of another L is refused."""
     action_reward_observation: bool = False
-    """A fresh network also observes the previous command and reward."""
+    """The observation includes the previous command and reward (a checkpoint's must too)."""
     reduced_action_space: bool = False
-    """The sim's action space (must match the sim node's)."""
+    """The sim's action space (must match the sim node's; a checkpoint's must too)."""
     follow: str = ""
     """A std_msgs/String topic of checkpoint paths to load as they come (e.g. the learner's)."""
+    hold_topic: str = ""
+    """A std_msgs/Bool topic: no command goes out while its last value is True; empty: none."""
+
+    def __post_init__(self):
+        if self.lookahead < 0:
+            raise ConfigError(f"lookahead must be >= 0, got {self.lookahead}")
+        NetworkConfig(encoder=self.encoder)  # raises ConfigError for an unknown encoder
 
 
 RUNTIME_PARAMETERS = {"checkpoint", "deterministic"}
@@ -68,31 +80,43 @@ class PolicyNode(Node):
         scene = SceneConfig(reduced_action_space=self.config.reduced_action_space)
         self.ctrl_range = ctrl_range(scene)
         names = joint_names(self.config.reduced_action_space)
-        if self.config.checkpoint:
-            self.policy = Policy.from_checkpoint(self.config.checkpoint)
-            self.get_logger().info(f"playing {self.config.checkpoint}")
-        else:
-            space = observation_space(
-                self.config.lookahead,
-                len(names) // 2,
-                self.ctrl_range if self.config.action_reward_observation else None,
+        ranges = self.ctrl_range if self.config.action_reward_observation else None
+        # the graph's observation, with the fingering part or without (a piece that has none)
+        self.layouts = tuple(
+            ObservationLayout.from_space(
+                observation_space(self.config.lookahead, len(names) // 2, ranges, fingering)
             )
+            for fingering in (True, False)
+        )
+        self.expected_network = None  # any architecture, until one plays
+        self.policy = None
+        if self.config.checkpoint:
+            try:
+                self.policy = self.load(self.config.checkpoint)
+                self.get_logger().info(f"playing {self.config.checkpoint}")
+            except CheckpointError as error:
+                self.get_logger().error(f"checkpoint refused: {error}")
+        if self.policy is None:
             network = NetworkConfig(encoder=self.config.encoder)
             self.policy = Policy.fresh(
-                ObservationLayout.from_space(space), network, self.config.seed
+                self.layouts[0], network, self.config.seed, len(self.ctrl_range)
             )
             self.get_logger().warn(
-                f"no checkpoint: playing a freshly initialised {self.config.encoder} network "
+                f"{'instead' if self.config.checkpoint else 'no checkpoint'}: playing a freshly "
+                f"initialised {self.config.encoder} network "
                 f"(seed {self.config.seed}); set the checkpoint parameter to play a trained one"
             )
         # every later checkpoint must read the observations this one reads
-        self.expected_layout = self.policy.layout
+        self.layouts = (self.policy.layout,)
         self.expected_network = self.policy.network
         self.joiner = ObservationJoiner(
             names, "action" in dict(self.policy.layout.parts), len(self.ctrl_range)
         )
         self.generator = torch.Generator().manual_seed(self.config.seed)
         self.last_answer = None
+        self.warned_episodes = set()
+        self.holding = False
+        self.held = []  # commands answered while holding, in order
         self.publisher = create_player_endpoints(
             self, self.on_joints, self.on_keyboard, self.on_goal
         )
@@ -101,15 +125,34 @@ class PolicyNode(Node):
         )
         if self.config.follow:
             self.create_subscription(String, self.config.follow, self.on_announced, 10)
+        if self.config.hold_topic:
+            self.create_subscription(
+                Bool, self.config.hold_topic, self.on_hold, ros_graph.EPISODE_QOS
+            )
         self.add_on_set_parameters_callback(self.on_set_parameters)
 
     # Checkpoints.
 
     def load(self, path):
-        """The policy of `path`, of the architecture and observations this node started with."""
-        return Policy.from_checkpoint(
-            path, layout=self.expected_layout, network=self.expected_network
+        """The policy of `path`, if it reads the graph's observations, acts on its actuators and
+        is of the architecture of the network playing (any, at start-up).
+
+        Raises:
+            CheckpointError: it does not load, or does not fit.
+        """
+        policy = Policy.from_checkpoint(
+            path, network=self.expected_network, action_dim=len(self.ctrl_range)
         )
+        if policy.layout not in self.layouts:
+            either = " (or without fingering)" if len(self.layouts) > 1 else ""
+            raise CheckpointError(
+                f"{path} is for observations of {policy.layout.describe()}, but the graph's "
+                f"have {self.layouts[0].describe()}{either} (lookahead {self.config.lookahead}, "
+                f"reduced_action_space "
+                f"{self.config.reduced_action_space}, action_reward_observation "
+                f"{self.config.action_reward_observation})"
+            )
+        return policy
 
     def on_set_parameters(self, parameters):
         fixed = {f.name for f in dataclasses.fields(PolicyNodeConfig)} - RUNTIME_PARAMETERS
@@ -147,16 +190,27 @@ class PolicyNode(Node):
 
     def on_keyboard(self, msg):
         if self.is_answered(msg):  # the sim published the state again: it missed our answer
-            self.publisher.publish(self.last_answer)
+            if not self.holding:  # (a held answer goes out with the others)
+                self.publisher.publish(self.last_answer)
             return
         if is_restart(self.last_answer, msg):
             self.last_answer = None  # a new sim: its states are new, whatever their step
+            self.held.clear()
         self.joiner.add_keyboard(msg)
         self.answer()
 
     def on_goal(self, msg):
         # the state after the last step only closes the episode: nothing to act on
         if self.is_answered(msg) or msg.step >= msg.num_steps:
+            return
+        if msg.lookahead != self.config.lookahead:
+            if msg.episode not in self.warned_episodes:
+                self.warned_episodes.add(msg.episode)
+                self.get_logger().error(
+                    f"episode {msg.episode}: the score node's goals have lookahead "
+                    f"{msg.lookahead}, this node's is {self.config.lookahead}: not answered; "
+                    "start it with the score node's lookahead (and a checkpoint of it)"
+                )
             return
         try:
             self.joiner.add_goal(msg, goal_message.goal_window_arrays(msg))
@@ -168,6 +222,13 @@ class PolicyNode(Node):
     def on_reward(self, msg):
         self.joiner.add_reward(msg)
         self.answer()
+
+    def on_hold(self, msg):
+        self.holding = msg.data
+        if not self.holding:
+            for command in self.held:
+                self.publisher.publish(command)
+            self.held.clear()
 
     def answer(self):
         for episode, step, observation in self.joiner.ready():
@@ -181,7 +242,10 @@ class PolicyNode(Node):
             )
             command = canonical_to_actuator(np.asarray(action, dtype=np.float64), self.ctrl_range)
             msg = HandCommand(episode=episode, step=step, position=command.tolist())
-            self.publisher.publish(msg)
+            if self.holding:
+                self.held.append(msg)
+            else:
+                self.publisher.publish(msg)
             self.joiner.last_command[episode] = command
             self.last_answer = msg
 
@@ -192,7 +256,7 @@ def main(args=None):
     ros_graph.run_node(
         "policy_node",
         PolicyNode,
-        (CheckpointError,),
+        (ConfigError,),
         args,
         parameters=config_parameters(PolicyNodeConfig()),
         summary=__doc__,

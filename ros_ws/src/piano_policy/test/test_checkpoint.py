@@ -57,6 +57,13 @@ def test_a_checkpoint_of_another_observation_size_is_refused(saved, piano_layout
         policy.act(np.zeros(685, np.float32))
 
 
+def test_a_checkpoint_of_another_action_size_is_refused(saved):
+    _, path = saved
+    with pytest.raises(CheckpointError, match="acts on 45 actuators, but these have 39"):
+        Policy.from_checkpoint(path, action_dim=39)
+    assert Policy.from_checkpoint(path, action_dim=45).action_dim == 45
+
+
 def test_corrupt_truncated_and_foreign_files_are_refused_in_one_line_of_ours(saved, tmp_path):
     _, path = saved
     data = path.read_bytes()

@@ -71,7 +71,30 @@ def test_a_demonstration_bag_gives_every_step_of_the_performance(demonstration, 
     assert np.abs(transitions.action).max() <= 1.0 and transitions.action.std(axis=0).max() > 0
     # consecutive rows chain: the next observation of step t is the observation of step t + 1
     assert np.array_equal(transitions.next_obs[:-1], transitions.obs[1:])
-    assert transitions.discount[-1] in (0.0, 1.0) and (transitions.discount[:-1] == 1.0).all()
+    # the episode's end as recorded (mcap's reader, rclpy's decoder): a termination stops the
+    # bootstrap (discount 0), the end of the piece is a truncation that bootstraps (discount 1)
+    end = recorded_end(bag)
+    assert end.step == steps
+    assert transitions.discount[-1] == (0.0 if end.terminated else 1.0)
+    assert (transitions.discount[:-1] == 1.0).all()
+
+
+def recorded_end(bag):
+    """The END EpisodeEvent of a bag's one episode."""
+    from mcap.reader import make_reader
+    from rclpy.serialization import deserialize_message
+
+    from piano_interfaces.msg import EpisodeEvent
+
+    [mcap_file] = Path(bag).glob("*.mcap")
+    with open(mcap_file, "rb") as stream:
+        events = [
+            deserialize_message(message.data, EpisodeEvent)
+            for _, channel, message in make_reader(stream).iter_messages()
+            if channel.topic == "/piano/episode"
+        ]
+    [end] = [event for event in events if event.event == EpisodeEvent.END]
+    return end
 
 
 def test_a_bag_without_the_streams_is_named(tmp_path, physics):

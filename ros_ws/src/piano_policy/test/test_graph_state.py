@@ -61,3 +61,113 @@ def test_a_new_sims_states_join_though_their_stamps_are_below_the_old_sims(traje
     [(episode, step, observation)] = joiner.ready()
     assert (episode, step) == (0, 0)
     assert np.allclose(observation[RH_JOINTS], 0.2)
+
+
+def two_episodes_of_messages(steps, seed):
+    """The graph's messages of two episodes of the real env under random commands as (stream,
+    message) in the lockstep graph's publication order, stamped as the sim stamps them (sim time
+    runs on: episode 0's final state and episode 1's step 0 share a stamp); and the env's flat
+    observation of each (episode, step)."""
+    from dataclasses import replace
+
+    from piano_interfaces.msg import EpisodeEvent, HandCommand, RewardTerms
+    from piano_sim.actions import canonical_to_actuator
+    from piano_sim.env import make_env
+
+    twinkle = load_trajectory(ScoreConfig(piece="twinkle"))
+    piece = replace(twinkle, keys=twinkle.keys[:steps], sustain=twinkle.sustain[:steps],
+                    key_fingers=twinkle.key_fingers[:steps], name="twinkle_short")  # fmt: skip
+    env = make_env(piece, seed=0)
+    physics = env.physics
+    rng = np.random.default_rng(seed)
+    messages, expected = [], {}
+
+    def publish_state(episode, step, stamp_ns, observation):
+        joints = JointState(name=list(physics.joint_names),
+                            position=physics.joint_positions.tolist())  # fmt: skip
+        keyboard = KeyboardState(episode=episode, step=step,
+                                 sustain_state=float(physics.sustain_state))  # fmt: skip
+        keyboard.key_state = physics.key_state.astype(np.float32).tolist()
+        for msg in (joints, keyboard):
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        goal = goal_window_message(piece, episode, step, 10)
+        messages.extend([("joint_state", joints), ("keyboard", keyboard), ("goal", goal)])
+        expected[(episode, step)] = env.flatten(observation)
+
+    stamp = 0
+    for episode in range(2):
+        observation, _ = env.reset(seed=episode)
+        publish_state(episode, 0, stamp, observation)
+        for step in range(steps):
+            action = rng.uniform(-1, 1, 45).astype(np.float32)
+            command = canonical_to_actuator(action.astype(np.float64), physics.ctrl_range)
+            command = HandCommand(episode=episode, step=step, position=command.tolist())
+            messages.append(("command", command))
+            observation, reward, terminated, truncated, _ = env.step(action)
+            messages.append(("reward", RewardTerms(episode=episode, step=step, total=reward)))
+            stamp += DT_NS
+            publish_state(episode, step + 1, stamp, observation)
+        assert truncated and not terminated
+        end = EpisodeEvent(event=EpisodeEvent.END, episode=episode, step=steps)
+        messages.append(("episode", end))
+    return messages, expected, physics
+
+
+def received(messages, rng, lag, on_time=()):
+    """`messages` as a subscriber may take them: each one up to `lag` messages late (those of
+    the streams `on_time` not), every stream still in its order (DDS keeps the order of one
+    topic, not across topics)."""
+    late = np.array([kind not in on_time for kind, _ in messages])
+    times = np.arange(len(messages)) + late * rng.uniform(0, lag, len(messages))
+    for stream in {kind for kind, _ in messages}:
+        mine = [i for i, (kind, _) in enumerate(messages) if kind == stream]
+        times[mine] = np.sort(times[mine])
+    return [messages[i] for i in np.argsort(times, kind="stable")]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_final_state_and_the_next_episodes_first_share_a_stamp_and_both_join(seed):
+    from piano_sim.observation import flatten_observation
+
+    messages, expected, physics = two_episodes_of_messages(6, seed)
+    joiner = ObservationJoiner(physics.joint_names)
+    built = {}
+    # any interleaving of the streams
+    for kind, msg in received(messages, np.random.default_rng(seed), lag=len(messages)):
+        if kind in ("command", "reward", "episode"):
+            continue
+        if kind == "goal":
+            joiner.add_goal(msg, goal_window_arrays(msg))
+        else:
+            getattr(joiner, f"add_{kind}")(msg)
+        for episode, step, observation in joiner.ready():
+            built[(episode, step)] = flatten_observation(observation)
+    assert built.keys() == expected.keys()  # episode 1's step 0 among them
+    for key, observation in expected.items():
+        assert np.array_equal(built[key], observation), key
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_learners_assembler_gets_both_episodes_whole(seed):
+    from piano_policy.layout import ObservationLayout
+    from piano_policy.replay import ReplayBuffer
+    from piano_policy.transitions import TransitionAssembler
+    from piano_sim.observation import observation_space
+
+    steps = 6
+    messages, expected, physics = two_episodes_of_messages(steps, seed)
+    layout = ObservationLayout.from_space(observation_space(10, physics.joints_per_hand))
+    replay = ReplayBuffer(layout, 45, capacity=100)
+    assembler = TransitionAssembler(replay, physics.joint_names, physics.ctrl_range)
+    # late by up to two steps' messages (the lockstep sim waits for each command); the episode
+    # events in their place: this checks the join of the states, not a late END
+    rng = np.random.default_rng(seed)
+    for kind, msg in received(messages, rng, lag=10, on_time=("episode",)):
+        getattr(assembler, f"add_{kind}")(msg)
+    assembler.flush()
+    assert (assembler.transitions, assembler.episodes, len(replay)) == (2 * steps, 2, 2 * steps)
+    transitions = replay.transitions()
+    pairs = [(e, s) for e in range(2) for s in range(steps)]
+    for row, (episode, step) in enumerate(pairs):
+        assert np.array_equal(transitions.obs[row], expected[(episode, step)]), (episode, step)
+        assert np.array_equal(transitions.next_obs[row], expected[(episode, step + 1)])
