@@ -3,6 +3,9 @@
 The publisher (this process) waits for the subscriber (a child process) to match, then publishes
 KeyboardState messages paced on CLOCK_MONOTONIC, each stamped with its send time; the subscriber
 measures send-to-callback latency (deserialisation included), the baseline of one lockstep hop.
+It does so once per executor the subscriber spins: `single_threaded`, rclpy's default
+SingleThreadedExecutor, which every node of the graph spins (``rclpy.spin``), so its figure is
+the graph's hop; then `events`, rclpy's experimental EventsExecutor, which no node uses.
 
     python bench/dds_latency.py [--rate 500] [--seconds 5] [--json OUT]
 """
@@ -31,9 +34,19 @@ def qos():
     return STEP_QOS
 
 
-def run_subscriber(expected, out_path):
-    import rclpy
+def make_executor(name):
+    """The executor `name` of EXECUTORS."""
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
+
+    return {"single_threaded": SingleThreadedExecutor, "events": EventsExecutor}[name]()
+
+
+EXECUTORS = ("single_threaded", "events")
+
+
+def run_subscriber(expected, out_path, executor_name):
+    import rclpy
 
     from piano_interfaces.msg import KeyboardState
 
@@ -47,7 +60,7 @@ def run_subscriber(expected, out_path):
         )
 
     node.create_subscription(KeyboardState, "latency", on_message, qos())
-    executor = EventsExecutor()
+    executor = make_executor(executor_name)
     executor.add_node(node)
     deadline = None
     while len(latencies_ns) < expected:
@@ -62,7 +75,8 @@ def run_subscriber(expected, out_path):
     rclpy.try_shutdown()
 
 
-def run_publisher(rate, seconds):
+def run_publisher(rate, seconds, executor_name):
+    """Latency of `rate` messages/s for `seconds` to a subscriber spinning `executor_name`."""
     import rclpy
 
     from piano_interfaces.msg import KeyboardState
@@ -71,17 +85,9 @@ def run_publisher(rate, seconds):
     with tempfile.TemporaryDirectory() as tmp:
         out_path = os.path.join(tmp, "latencies.json")
         child = subprocess.Popen(
-            [
-                sys.executable,
-                __file__,
-                "--role",
-                "sub",
-                "--expected",
-                str(count),
-                "--out",
-                out_path,
-            ]
-        )
+            [sys.executable, __file__, "--role", "sub", "--expected", str(count),
+             "--out", out_path, "--executor", executor_name]
+        )  # fmt: skip
         node = make_node("latency_pub")
         publisher = node.create_publisher(KeyboardState, "latency", qos())
         deadline = time.monotonic() + 30
@@ -111,6 +117,7 @@ def run_publisher(rate, seconds):
         rclpy.try_shutdown()
     return {
         "mean_us": float(latencies_us.mean()) if latencies_us.size else float("nan"),
+        "p50_us": float(np.percentile(latencies_us, 50)) if latencies_us.size else float("nan"),
         "p99_us": float(np.percentile(latencies_us, 99)) if latencies_us.size else float("nan"),
         "received": int(latencies_us.size),
         "sent": count,
@@ -125,16 +132,21 @@ def main():
     parser.add_argument("--role", choices=["pub", "sub"], default="pub", help=argparse.SUPPRESS)
     parser.add_argument("--expected", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
+    parser.add_argument("--executor", choices=EXECUTORS, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role == "sub":
-        run_subscriber(args.expected, args.out)
+        run_subscriber(args.expected, args.out, args.executor)
         return
-    result = run_publisher(args.rate, args.seconds)
-    print(
-        f"KeyboardState at {args.rate:.0f} Hz for {args.seconds:.0f} s: "
-        f"received {result['received']}/{result['sent']}, "
-        f"mean {result['mean_us']:.0f} us, p99 {result['p99_us']:.0f} us"
-    )
+    result = {"rate_hz": args.rate, "seconds": args.seconds, "executors": {}}
+    for name in EXECUTORS:
+        figures = run_publisher(args.rate, args.seconds, name)
+        result["executors"][name] = figures
+        print(
+            f"KeyboardState at {args.rate:.0f} Hz for {args.seconds:.0f} s, subscriber spinning "
+            f"{name}: received {figures['received']}/{figures['sent']}, "
+            f"mean {figures['mean_us']:.0f} us, p50 {figures['p50_us']:.0f} us, "
+            f"p99 {figures['p99_us']:.0f} us"
+        )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=2)

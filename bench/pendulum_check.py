@@ -1,9 +1,10 @@
-"""Learning check: DroQ on Pendulum-v1 reaches an average return above -300 in 15,000 steps.
+"""Learning check: DroQ on Pendulum-v1 holds an average return above -300 by 15,000 steps.
 
 Runs ``piano_policy.train`` through its CLI (mlp encoder, the DroQ defaults except γ = 0.99 and
 a 1,000-step warm-up, one update per step), evaluates the deterministic policy every 1,000 steps
-on 10 episodes, and passes when an evaluation's mean return exceeds the threshold. It takes
-minutes on a CPU, so it is a script, not a test.
+on 10 episodes, and passes when the mean of its last 5 evaluations (steps 11,000 to 15,000)
+exceeds the threshold: a sustained result, not one lucky evaluation. It takes minutes on a CPU,
+so it is a script, not a test.
 
     python bench/pendulum_check.py [--json OUT.json] [--out RUN_DIR]
 """
@@ -19,6 +20,7 @@ from piano_policy.train import main as train
 
 THRESHOLD = -300.0
 STEPS = 15_000
+SUSTAINED = 5  # the last evaluations whose mean must exceed THRESHOLD
 
 
 def run(out_dir: str) -> dict:
@@ -56,16 +58,18 @@ def run(out_dir: str) -> dict:
         raise SystemExit(f"training failed with status {status}")
     with open(f"{out_dir}/metrics.csv", newline="") as file:
         curve = [(int(r["step"]), float(r["eval_episode_return"])) for r in csv.DictReader(file)]
+    last = curve[-SUSTAINED:]
+    sustained = sum(value for _, value in last) / len(last)
     best_step, best = max(curve, key=lambda point: point[1])
-    first = next((step for step, value in curve if value > THRESHOLD), None)
     return {
         "threshold": THRESHOLD,
         "steps": STEPS,
         "eval_returns": curve,
+        "sustained_steps": [step for step, _ in last],
+        "sustained_return": sustained,
         "best_return": best,
         "best_step": best_step,
-        "first_step_above_threshold": first,
-        "passed": first is not None,
+        "passed": len(last) == SUSTAINED and sustained > THRESHOLD,
         "wall_seconds": time.perf_counter() - start,
     }
 

@@ -11,7 +11,10 @@ update-to-data ratio G in general:
 3. one temperature step: loss = α·(entropy − target entropy), target entropy = scale·|A|.
 
 The critics are one :class:`~piano_policy.networks.CriticEnsemble`; the soft target update is
-one fused lerp over all target tensors, and the optimisers are torch's fused Adam.
+one fused lerp over all target tensors, and the optimisers are torch's fused Adam. With
+``compile`` the critic and actor losses run through ``torch.compile`` (off by default: on this
+project's 2-core CPU it compiles for minutes and gains nothing measurable, see
+docs/benchmarks.md; it is there for GPUs).
 
 Learning from demonstrations adds behaviour cloning (:meth:`DroQ.bc_update`): the squared error
 of the deterministic action tanh(mean) to the demonstrated action. It is chosen over the
@@ -30,6 +33,7 @@ so two agents with the same seed and batches make identical updates.
 
 import copy
 import math
+import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -79,6 +83,9 @@ class DroQConfig:
     bc_weight: float = 0.0
     """behaviour cloning in the actor loss on a batch's demonstration rows, times mean |Q|
     (0: plain DroQ; 0.4 is TD3+BC's)"""
+    compile: bool = False
+    """run the critic and actor losses through torch.compile (the first update compiles for
+    seconds to minutes; the same numbers as eager to float rounding)"""
 
     def __post_init__(self):
         if not 0.0 <= self.gamma <= 1.0:
@@ -115,6 +122,16 @@ class Batch:
 def imitation_error(actions: torch.Tensor, demonstrated: torch.Tensor) -> torch.Tensor:
     """Mean over rows and action dimensions of (action − demonstrated action)²."""
     return (actions - demonstrated).square().mean()
+
+
+def check_compiler(device: torch.device) -> None:
+    """Raises ConfigError where torch.compile cannot build its kernels: on the CPU it needs a
+    C++ compiler."""
+    if device.type == "cpu" and not any(shutil.which(c) for c in ("g++", "c++", "clang++")):
+        raise ConfigError(
+            "compile: torch.compile needs a C++ compiler (g++, c++ or clang++) on PATH to build "
+            "its CPU kernels, and there is none; install one or leave compile off"
+        )
 
 
 class DroQ:
@@ -161,6 +178,11 @@ class DroQ:
         # Dropout is on in every critic evaluation, target ones included (robopianist-rl).
         self.critics.train()
         self.target_critics.train()
+        self._critic_loss, self._actor_loss = self.critic_loss, self.actor_loss
+        if config.compile:
+            check_compiler(self.device)
+            self._critic_loss = torch.compile(self.critic_loss)
+            self._actor_loss = torch.compile(self.actor_loss)
 
     @property
     def actor(self) -> torch.nn.Module:
@@ -254,7 +276,7 @@ class DroQ:
 
     def update_critics(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         """A critic step, then the soft target update; returns (loss, mean Q), detached."""
-        loss, q = self.critic_loss(batch, self.generator)
+        loss, q = self._critic_loss(batch, self.generator)
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.critic_optimizer.step()
@@ -262,25 +284,33 @@ class DroQ:
             torch._foreach_lerp_(self.target_parameters, self.critic_parameters, self.config.tau)
         return loss.detach(), q
 
-    def update_actor(
-        self, batch: Batch, demonstrated: int = 0
+    def actor_loss(
+        self, batch: Batch, demonstrated: int = 0, generator: torch.Generator | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """An actor step against the current critics (and, with ``bc_weight``, towards the
-        first ``demonstrated`` rows' actions); returns (loss, entropy), detached."""
+        """(loss, log π(ã|s) (B,)) of the actor against the current critics, which must not
+        require gradients (and, with ``bc_weight``, towards the first ``demonstrated`` rows'
+        actions)."""
         alpha = self.log_alpha.detach().exp()
-        # The critics' encoders do not see the action, so only their MLPs need a graph; their
-        # weights get no gradient (only the actor steps here).
+        # The critics' encoders do not see the action, so only their MLPs need a graph.
         with torch.no_grad():
             features = self.critics.features(batch.obs)
-        action, log_prob, mode = self.actor.sample_with_mode(batch.obs, self.generator)
-        self.critics.requires_grad_(False)
-        q = self.critics.value(features, action, self.generator).mean(dim=0)
-        self.critics.requires_grad_(True)
+        action, log_prob, mode = self.actor.sample_with_mode(batch.obs, generator)
+        q = self.critics.value(features, action, generator).mean(dim=0)
         loss = (alpha * log_prob - q).mean()
         if self.config.bc_weight and demonstrated:
             scale = self.config.bc_weight * q.detach().abs().mean()
             demonstration = batch.action[:demonstrated]
             loss = loss + scale * imitation_error(mode[:demonstrated], demonstration)
+        return loss, log_prob
+
+    def update_actor(
+        self, batch: Batch, demonstrated: int = 0
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """An actor step against the current critics (and, with ``bc_weight``, towards the
+        first ``demonstrated`` rows' actions); returns (loss, entropy), detached."""
+        self.critics.requires_grad_(False)  # their weights get no gradient: only the actor steps
+        loss, log_prob = self._actor_loss(batch, demonstrated, self.generator)
+        self.critics.requires_grad_(True)
         self.actor_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_optimizer.step()

@@ -238,3 +238,27 @@ def test_a_learner_state_of_per_critic_modules_is_refused(layout, small_network)
     del state["critic_layout"]
     with pytest.raises(ValueError, match="one module per critic"):
         agent.load_state_dict(state)
+
+
+def test_the_compiled_update_gives_the_eager_updates_numbers(layout, small_network, observations):
+    # dropout on, bc_weight on: every branch of the losses, compiled
+    network = small_network("mlp")
+    eager = agent_of(layout, network, bc_weight=0.4)
+    compiled = agent_of(layout, network, bc_weight=0.4, compile=True)
+    replay, rng = filled_replay(layout, observations), np.random.default_rng(3)
+    for _ in range(3):
+        batch = eager.batch(vars(replay.sample(32, rng)))
+        ours, theirs = compiled.update([batch], demonstrated=8), eager.update([batch], 8)
+        for name, value in theirs.items():
+            assert ours[name].item() == pytest.approx(value.item(), rel=1e-5, abs=1e-5), name
+    modules = (compiled.actor, compiled.critics, compiled.target_critics)
+    references = (eager.actor, eager.critics, eager.target_critics)
+    for module, reference in zip(modules, references):
+        for ours, theirs in zip(module.parameters(), reference.parameters()):
+            assert (ours - theirs).abs().max().item() < 1e-5
+
+
+def test_compile_without_a_cxx_compiler_is_refused_by_name(layout, small_network):
+    with mock.patch("piano_policy.droq.shutil.which", return_value=None):
+        with pytest.raises(ConfigError, match="torch.compile needs a C\\+\\+ compiler"):
+            agent_of(layout, small_network("mlp"), compile=True)
