@@ -1,5 +1,6 @@
 """Learner throughput: DroQ updates/s per encoder against the reference update, actor latency,
-replay bytes per transition.
+replay bytes per transition (of the 1130-value observation, and of robopianist-rl's 1176 with
+the previous action and reward).
 
 Uses a synthetic 1130-value RoboPianist layout (L = 10, 45 actions, 3x256, 2 critics, batch
 256), so no simulator is needed. The reference is the straightforward update the package had
@@ -8,7 +9,10 @@ one soft update per tensor, for-loop Adam. The two are timed in alternating slic
 so a load that drifts weighs on both. Targets: mlp and rnn speedup >= 1.3 on CPU; rnn actor
 p99 <= 1 ms at batch 1 on CPU; replay <= 1 KB per transition.
 
-    python bench/learner_throughput.py --json OUT.json [--seconds 3] [--threads 1]
+    python bench/learner_throughput.py --json OUT.json [--seconds 3] [--threads 1] [--compile]
+
+``--compile`` also times the mlp and rnn updates with ``DroQConfig(compile=True)``
+(``compiled_updates_per_s``; the compilation, minutes on a CPU, is not timed).
 """
 
 import argparse
@@ -214,8 +218,11 @@ def timed_rates(updates: dict[str, Callable[[], object]], seconds: float, device
     return {name: counts[name] / spent[name] for name in updates}
 
 
-def update_rates(layout, device: torch.device, seconds: float, references: bool) -> dict:
-    """{encoder: updates/s} of the package's update, and {"reference_" + encoder: ...}."""
+def update_rates(
+    layout, device: torch.device, seconds: float, references: bool, compiled: bool = False
+) -> dict:
+    """{encoder: updates/s} of the package's update, {"reference_" + encoder: ...} and, with
+    `compiled`, {"compiled_" + encoder: ...}."""
     updates = {}
     for encoder in ENCODERS:
         network = NetworkConfig(encoder=encoder)
@@ -225,6 +232,9 @@ def update_rates(layout, device: torch.device, seconds: float, references: bool)
         if references and encoder in REFERENCE_ENCODERS:
             reference = ReferenceDroQ(agent, network, layout)
             updates[f"reference_{encoder}"] = lambda r=reference, batch=batch: r.update(batch)
+        if compiled and encoder in REFERENCE_ENCODERS:
+            fast = DroQ(layout, ACTION_DIM, network, DroQConfig(compile=True), 0, device)
+            updates[f"compiled_{encoder}"] = lambda fast=fast, batch=batch: fast.update([batch])
     return timed_rates(updates, seconds, device)
 
 
@@ -265,11 +275,12 @@ def main(argv=None) -> int:
     parser.add_argument("--json", required=True, help="write the figures here")
     parser.add_argument("--seconds", type=float, default=3.0, help="timing per configuration")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--compile", action="store_true", help="also time compiled updates")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     layout = ObservationLayout.from_sizes(PIANO_SIZES)
     cpu = torch.device("cpu")
-    rates = update_rates(layout, cpu, args.seconds, references=True)
+    rates = update_rates(layout, cpu, args.seconds, references=True, compiled=args.compile)
     result = {
         "updates_per_s": {e: rates[e] for e in ENCODERS},
         "reference_updates_per_s": {e: rates[f"reference_{e}"] for e in REFERENCE_ENCODERS},
@@ -277,6 +288,8 @@ def main(argv=None) -> int:
         "rnn_speedup": rates["rnn"] / rates["reference_rnn"],
         "rnn_over_mlp": rates["rnn"] / rates["mlp"],
     }
+    if args.compile:
+        result["compiled_updates_per_s"] = {e: rates[f"compiled_{e}"] for e in REFERENCE_ENCODERS}
     if torch.cuda.is_available():
         cuda = torch.device("cuda")
         result["updates_per_s_cuda"] = update_rates(layout, cuda, args.seconds, references=False)
@@ -286,6 +299,9 @@ def main(argv=None) -> int:
         result["gpu"] = torch.cuda.get_device_name(cuda)
     result["inference_p50_ms"], result["inference_p99_ms"] = inference_latency_ms(layout, "rnn")
     result["replay_bytes_per_transition"] = replay_bytes(layout)["per_transition"]
+    # robopianist-rl's 1176 values: the observation with the previous action and reward
+    like_peer = ObservationLayout.from_sizes({**PIANO_SIZES, "action": ACTION_DIM, "reward": 1})
+    result["replay_bytes_per_transition_1176"] = replay_bytes(like_peer)["per_transition"]
     result.update(
         batch_size=BATCH,
         observation_size=layout.size,
