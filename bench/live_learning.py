@@ -8,10 +8,12 @@ The figures come from that line: steps_played (the steps the graphs published, a
 knows them from rewards and END events), transitions_stored, transitions_lost (played but not
 stored), updates; updates_per_step is updates / steps_played, and updates_per_step_past_warmup
 updates / (stored − warmup), the ratio ``--samples-per-insert`` holds. The learner's resident
-memory (its process tree) is read once the graphs start and at the end.
+memory (its process tree) is read once the graphs start, every ``--memory-interval`` seconds
+(``learner_rss_mb_series``) and at the end; a small ``--replay-capacity`` fills the replay
+within the run, so the series shows whether memory stays flat once it is full.
 
     python bench/live_learning.py [--graphs 2] [--seconds 120] [--samples-per-insert K]
-        [--encoder mlp] [--json OUT]
+        [--encoder mlp] [--replay-capacity N] [--json OUT]
 """
 
 import argparse
@@ -52,6 +54,8 @@ def main() -> int:
     parser.add_argument("--encoder", default="mlp")
     parser.add_argument("--piece", default="twinkle")
     parser.add_argument("--warmup", type=int, default=256)
+    parser.add_argument("--replay-capacity", type=int, default=1_000_000)
+    parser.add_argument("--memory-interval", type=float, default=60.0)
     parser.add_argument("--json", help="write the figures to this file")
     args = parser.parse_args()
     if not 1 <= args.graphs <= 8:
@@ -64,6 +68,7 @@ def main() -> int:
         ["ros2", "run", "piano_policy", "learner_node", "--ros-args",
          "-p", f"graphs:=[{graphs}]", "-p", f"encoder:={args.encoder}",
          "-p", f"samples_per_insert:={args.samples_per_insert}", "-p", f"warmup:={args.warmup}",
+         "-p", f"replay_capacity:={args.replay_capacity}",
          "-p", f"out:={folder / 'learner'}", "-p", "report_interval:=10.0"],
         folder / "learner.log", env=env,
     )  # fmt: skip
@@ -72,13 +77,16 @@ def main() -> int:
         learner.wait_for("learning live from", timeout=120)
         launch = LoggedProcess(
             ["ros2", "launch", "piano_graph", "training.launch.yaml", "learner:=false",
-             f"graphs:={args.graphs}", f"piece:={args.piece}"],
+             f"graphs:={args.graphs}", f"piece:={args.piece}", f"encoder:={args.encoder}"],
             folder / "graphs.log", env=env,
         )  # fmt: skip
         learner.wait_for(r"updates for [1-9]\d* transitions", timeout=120)  # the graphs play
         rss_start = rss_mb(learner.pid)
-        time.sleep(args.seconds)
-        rss_end = rss_mb(learner.pid)
+        started, series = time.monotonic(), []
+        while (left := args.seconds - (time.monotonic() - started)) > 0:
+            time.sleep(min(left, args.memory_interval))
+            series.append([round(time.monotonic() - started), round(rss_mb(learner.pid), 1)])
+        rss_end = series[-1][1]
         launch.stop()
         launch = None
         learner.stop(timeout=60)
@@ -96,6 +104,7 @@ def main() -> int:
         "samples_per_insert": args.samples_per_insert,
         "encoder": args.encoder,
         "warmup": args.warmup,
+        "replay_capacity": args.replay_capacity,
         "steps_played": played,
         "transitions_stored": stored,
         "transitions_lost": played - stored,
@@ -107,7 +116,8 @@ def main() -> int:
             for name, *counts in sources
         },
         "learner_rss_mb_start": round(rss_start, 1),
-        "learner_rss_mb_end": round(rss_end, 1),
+        "learner_rss_mb_end": rss_end,
+        "learner_rss_mb_series": series,
     }
     print(json.dumps(figures, indent=2))
     if args.json:

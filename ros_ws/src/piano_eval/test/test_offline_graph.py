@@ -239,7 +239,7 @@ def test_a_replayed_bag_gives_a_fresh_live_evaluator_the_offline_numbers(
 
 
 def test_a_recorder_started_after_the_episode_still_records_it_whole(graph, tmp_path):
-    """The graph's publishers keep their last 100 steps for late listeners such as the recorder,
+    """The graph's publishers keep their last 1000 steps for late listeners such as the recorder,
     so discovery matching the recorder late (here: after the whole episode) loses nothing."""
     piece = write_piece(tmp_path / "piece.mid")
     graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={piece}")

@@ -68,6 +68,7 @@ launch:
         param:
         - {name: follow, value: /piano/checkpoint}
         - {name: hold_topic, value: /piano/learner/hold}
+        - {name: encoder, value: $(var encoder)}
         - {name: deterministic, value: false}
         - {name: seed, value: $(eval "$(var seed) + 0")}
     - node:
@@ -100,6 +101,7 @@ launch:
         param:
         - {name: follow, value: /piano/checkpoint}
         - {name: hold_topic, value: /piano/learner/hold}
+        - {name: encoder, value: $(var encoder)}
         - {name: deterministic, value: false}
         - {name: seed, value: $(eval "$(var seed) + 1")}
     - node:
@@ -132,6 +134,7 @@ launch:
         param:
         - {name: follow, value: /piano/checkpoint}
         - {name: hold_topic, value: /piano/learner/hold}
+        - {name: encoder, value: $(var encoder)}
         - {name: deterministic, value: false}
         - {name: seed, value: $(eval "$(var seed) + 2")}
     - node:
@@ -164,6 +167,7 @@ launch:
         param:
         - {name: follow, value: /piano/checkpoint}
         - {name: hold_topic, value: /piano/learner/hold}
+        - {name: encoder, value: $(var encoder)}
         - {name: deterministic, value: false}
         - {name: seed, value: $(eval "$(var seed) + 3")}
     - node:
@@ -196,6 +200,7 @@ launch:
         param:
         - {name: follow, value: /piano/checkpoint}
         - {name: hold_topic, value: /piano/learner/hold}
+        - {name: encoder, value: $(var encoder)}
         - {name: deterministic, value: false}
         - {name: seed, value: $(eval "$(var seed) + 4")}
     - node:
@@ -228,6 +233,7 @@ launch:
         param:
         - {name: follow, value: /piano/checkpoint}
         - {name: hold_topic, value: /piano/learner/hold}
+        - {name: encoder, value: $(var encoder)}
         - {name: deterministic, value: false}
         - {name: seed, value: $(eval "$(var seed) + 5")}
     - node:
@@ -260,6 +266,7 @@ launch:
         param:
         - {name: follow, value: /piano/checkpoint}
         - {name: hold_topic, value: /piano/learner/hold}
+        - {name: encoder, value: $(var encoder)}
         - {name: deterministic, value: false}
         - {name: seed, value: $(eval "$(var seed) + 6")}
     - node:
@@ -292,6 +299,7 @@ launch:
         param:
         - {name: follow, value: /piano/checkpoint}
         - {name: hold_topic, value: /piano/learner/hold}
+        - {name: encoder, value: $(var encoder)}
         - {name: deterministic, value: false}
         - {name: seed, value: $(eval "$(var seed) + 7")}
     - node:

@@ -32,13 +32,17 @@ STEP_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
-# Every step stream is published with STEP_HISTORY_QOS: the publisher also keeps its last 100
-# messages for a late listener that asks for them. The recorder does (it takes the publishers'
-# durability), so a bag holds a fast lockstep graph's first steps even when discovery matched
-# the recorder only after them. Listeners with STEP_QOS match it too and get no history.
+# Every step stream is published with STEP_HISTORY_QOS: the publisher also keeps its last
+# STEP_HISTORY messages, for a late listener that asks for them (the recorder and the learner
+# do: a bag or a replay holds a fast lockstep graph's first steps even when discovery matched
+# them only after those) and for a reliable listener that does not keep up. The lockstep nodes
+# pace each other, but a listener outside the loop does not pace the graph: a reliable KEEP_LAST
+# writer drops its oldest sample unacknowledged when its history is full, and a learner on a
+# loaded CPU lost steps with 100. Listeners with STEP_QOS match it too and get no history.
+STEP_HISTORY = 1000
 STEP_HISTORY_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=100,
+    depth=STEP_HISTORY,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )

@@ -172,9 +172,11 @@ class Source:
     def counts(self) -> str:
         """Its counters as one log phrase."""
         a = self.assembler
+        missing = ", ".join(f"{part} {count}" for part, count in sorted(a.missing.items()))
         return (
             f"{self.name}: published {a.published}, received {a.received}, "
             f"stored {a.transitions}, dropped {a.dropped}"
+            + (f" (cut where missing: {missing})" if missing else "")
         )
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import torch
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 from torch.utils.tensorboard import SummaryWriter
@@ -54,6 +55,17 @@ CHECKPOINT_QOS = ros_graph.EPISODE_QOS
 # while the graphs hold.
 TOPIC_HOLD = f"/{ros_graph.NAMESPACE}/learner/hold"
 HOLD_QOS = ros_graph.EPISODE_QOS
+# The live step streams: reliable, and deep enough that DDS takes every message of several
+# graphs while the executor is behind (a loaded CPU, updates holding the GIL; STEP_QOS's 100
+# lost steps in bursts of two graphs after a hold was released); transient local, so a stream
+# matched after the graph's first steps (the policy node does not wait for the learner) still
+# delivers them from its publisher's history.
+LIVE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=5000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 MESSAGE_TYPES = {
     f"{t.__module__.split('.')[0]}/msg/{t.__name__}": t
     for t in (JointState, KeyboardState, GoalWindow, HandCommand, RewardTerms, EpisodeEvent)
@@ -143,7 +155,7 @@ class LearnerNode(Node):
             prefix = f"{graph}/{ros_graph.NAMESPACE}" if graph else ros_graph.NAMESPACE
             for name, (kind, method) in STREAMS.items():
                 msg_type = MESSAGE_TYPES[kind]
-                qos = ros_graph.EPISODE_QOS if msg_type is EpisodeEvent else ros_graph.STEP_QOS
+                qos = ros_graph.EPISODE_QOS if msg_type is EpisodeEvent else LIVE_QOS
                 feed = getattr(source.assembler, method)
                 self.create_subscription(msg_type, f"{prefix}/{name}", self._feeder(feed), qos)
         limiter, self.hold = None, None

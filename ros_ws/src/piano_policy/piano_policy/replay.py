@@ -12,8 +12,9 @@ Storage (per row of a stream; one stream per environment):
 
 A transition's next observation is the next row of the same stream: an episode of T steps takes
 T + 1 rows (the last holds the final observation and starts no transition). For RoboPianist's
-1130-value observation this is 763 bytes per transition (947 with the previous action and
-reward), against 9.4 KB for robopianist-rl's (s, a, r, d, s') float32 rows.
+1130-value observation this is 764 bytes per transition; like for like with robopianist-rl,
+whose 1176 values include the previous action and reward, 948 bytes against its 9.4 KB of
+float32 (s, a, r, d, s') rows.
 """
 
 import math

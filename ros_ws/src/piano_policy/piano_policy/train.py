@@ -81,6 +81,7 @@ RESUME_MAY_CHANGE = frozenset(
         "log_interval",
         "checkpoint_interval",
         "threads",
+        "compile",
     }
 )
 

@@ -9,6 +9,8 @@ started late or was cut short still gives the transitions it holds whole (see `f
 :func:`load_bag` feeds a recorded bag (no ROS needed).
 """
 
+from collections import Counter
+
 import numpy as np
 
 from piano_eval.bag import BagError, DecodedMessages
@@ -20,6 +22,10 @@ from piano_policy.replay import ReplayBuffer
 from piano_sim.actions import actuator_to_canonical
 from piano_sim.observation import flatten_observation
 
+# Steps of a later episode after which the current one's missing parts are taken as lost: the
+# lockstep graph cannot run that far ahead of a message that is merely late.
+SETTLE_STEPS = 20
+PARTS = ("observation", "command", "reward")  # of a step, as the assembler joins them
 # the graph's stream -> (message type, the assembler's method that takes it)
 STREAMS = {
     stream: (topics.TYPES[stream], method)
@@ -65,6 +71,10 @@ class TransitionAssembler:
         self._played = {}  # episode -> steps known played: END's step, else the last reward's
         self._ended = set()
         self._stored = {}  # episode -> its transitions in the replay
+        self.missing = Counter()
+        """Why the stream was cut, by the part a step lacked (observation, command, reward,
+        next state)."""
+        self._open = False  # the last step stored waits for its next observation
         self._flushing = False
         self._finished = -1  # episodes up to this one are done; late parts of them are dropped
 
@@ -143,36 +153,52 @@ class TransitionAssembler:
                 final = self.observations.pop(key, None)
                 if final is None and not self._settled():
                     return  # the final state may still be on its way
-                if final is None:
-                    self.replay.abandon(self.stream)
-                else:
-                    self.replay.close(self.stream, final)
+                self._cut(final)
                 self.episodes += 1
                 self._forget(self.episode)
                 self.episode = None
                 continue
             parts = (self.observations.get(key), self.actions.get(key), self.rewards.get(key))
-            following = (self.episode, self.next_step + 1) in self.observations
-            if any(part is None for part in parts) or not (following or end is not None):
+            if any(part is None for part in parts) or not self._step_followed(end):
                 if not self._settled():
                     return
+                lacking = [n for n, p in zip(PARTS, parts) if p is None] or ["next state"]
+                self.missing.update(lacking)
                 self._skip_gap()
                 continue
             terminal = end is not None and end[1] and self.next_step + 1 == end[0]
             obs, action, reward = parts
             self.replay.add(self.stream, obs, action, reward, 0.0 if terminal else 1.0)
+            self._open = True
             for table in (self.observations, self.actions, self.rewards):
                 del table[key]
             self.transitions += 1
             self._stored[self.episode] = self._stored.get(self.episode, 0) + 1
             self.next_step += 1
 
+    def _step_followed(self, end):
+        """Whether the current step's next observation is known, and whether it is the final
+        state is known too: the sim's reward for the next step (so the episode went on), or
+        the episode's END (which says whether it terminated)."""
+        following = (self.episode, self.next_step + 1)
+        return following in self.observations and (end is not None or following in self.rewards)
+
+    def _cut(self, final):
+        """Ends the stream's run of steps: ``final`` (None: unknown) follows the last one."""
+        if self._open and final is not None:
+            self.replay.close(self.stream, final)
+        elif self._open:  # the last step stored has no next observation: it is lost
+            self.replay.abandon(self.stream)
+            self.transitions -= 1
+            self._stored[self.episode] -= 1
+        self._open = False
+
     def _skip_gap(self):
-        """Cut the stream at the incomplete step; go on at the episode's next observation."""
-        self.replay.abandon(self.stream)
+        """Cut the stream at the incomplete step (its observation, if known, follows the last
+        step stored); go on at the episode's next observation."""
+        self._cut(self.observations.pop((self.episode, self.next_step), None))
         later = sorted(s for e, s in self.observations if e == self.episode and s > self.next_step)
         if later:
-            self.observations.pop((self.episode, self.next_step), None)
             self.next_step = later[0]
         else:
             self._forget(self.episode)
@@ -180,8 +206,12 @@ class TransitionAssembler:
 
     def _settled(self):
         """Whether the current episode's missing parts will never come: the end of a bag, or
-        the graph has moved on to a later episode (episodes follow one another)."""
-        return self._flushing or any(e > self.episode for e, _ in self.observations)
+        the graph is well into a later episode (its END known, or SETTLE_STEPS of it seen).
+        The topics are not ordered among themselves, so a later episode's first states may
+        arrive before this one's last command, reward or END."""
+        if self._flushing or any(e > self.episode for e in self.ends):
+            return True
+        return any(e > self.episode and s >= SETTLE_STEPS for e, s in self.observations)
 
     def _start_next_episode(self):
         """Start the oldest episode at step 0, or, once settled, at its first observation."""

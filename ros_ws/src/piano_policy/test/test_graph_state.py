@@ -171,3 +171,68 @@ def test_the_learners_assembler_gets_both_episodes_whole(seed):
     for row, (episode, step) in enumerate(pairs):
         assert np.array_equal(transitions.obs[row], expected[(episode, step)]), (episode, step)
         assert np.array_equal(transitions.next_obs[row], expected[(episode, step + 1)])
+
+
+def delayed(messages, kind, episode, by):
+    """`messages` with those of stream `kind` of `episode` each `by` places later (in order)."""
+    moved = [i for i, (k, msg) in enumerate(messages) if k == kind and msg.episode == episode]
+    times = np.arange(len(messages), dtype=float)
+    times[moved] += by + 0.5
+    return [messages[i] for i in np.argsort(times, kind="stable")]
+
+
+@pytest.mark.parametrize("late", ["episode", "command", "reward"])
+def test_a_late_end_or_command_keeps_every_transition_and_the_terminal_discount(late):
+    from piano_policy.layout import ObservationLayout
+    from piano_policy.replay import ReplayBuffer
+    from piano_policy.transitions import TransitionAssembler
+    from piano_sim.observation import observation_space
+
+    steps = 6
+    messages, expected, physics = two_episodes_of_messages(steps, 0)
+    for kind, msg in messages:
+        if kind == "episode" and msg.episode == 0:
+            msg.terminated = True  # the last transition of episode 0 must get discount 0
+    # episode 0's END (or its commands, or rewards) arrive after episode 1's first steps
+    messages = delayed(messages, late, 0, by=15)
+    layout = ObservationLayout.from_space(observation_space(10, physics.joints_per_hand))
+    replay = ReplayBuffer(layout, 45, capacity=100)
+    assembler = TransitionAssembler(replay, physics.joint_names, physics.ctrl_range)
+    for kind, msg in messages:  # live: no flush
+        getattr(assembler, f"add_{kind}")(msg)
+    assert (assembler.transitions, assembler.episodes, len(replay)) == (2 * steps, 2, 2 * steps)
+    assert (assembler.published, assembler.dropped) == (2 * steps, 0)
+    transitions = replay.transitions()
+    pairs = [(e, s) for e in range(2) for s in range(steps)]
+    for row, (episode, step) in enumerate(pairs):
+        assert np.array_equal(transitions.obs[row], expected[(episode, step)]), (episode, step)
+        assert np.array_equal(transitions.next_obs[row], expected[(episode, step + 1)])
+    assert transitions.discount.tolist() == [1.0] * (steps - 1) + [0.0] + [1.0] * steps
+
+
+def test_steps_without_a_command_cut_the_stream_and_keep_the_steps_around_them():
+    from piano_policy.layout import ObservationLayout
+    from piano_policy.replay import ReplayBuffer
+    from piano_policy.transitions import TransitionAssembler
+    from piano_sim.observation import observation_space
+
+    steps = 6
+    messages, expected, physics = two_episodes_of_messages(steps, 1)
+    lost = {(0, 2), (1, 5)}  # a mid-episode step and an episode's last step
+    messages = [
+        (k, m) for k, m in messages if not (k == "command" and (m.episode, m.step) in lost)
+    ]
+    layout = ObservationLayout.from_space(observation_space(10, physics.joints_per_hand))
+    replay = ReplayBuffer(layout, 45, capacity=100)
+    assembler = TransitionAssembler(replay, physics.joint_names, physics.ctrl_range)
+    for kind, msg in messages:
+        getattr(assembler, f"add_{kind}")(msg)
+    assembler.flush()
+    kept = [(e, s) for e in range(2) for s in range(steps) if (e, s) not in lost]
+    assert assembler.transitions == len(replay) == len(kept)
+    assert (assembler.published, assembler.dropped) == (2 * steps, len(lost))
+    assert assembler.missing == {"command": len(lost)}
+    transitions = replay.transitions()
+    for row, (episode, step) in enumerate(kept):
+        assert np.array_equal(transitions.obs[row], expected[(episode, step)]), (episode, step)
+        assert np.array_equal(transitions.next_obs[row], expected[(episode, step + 1)])
