@@ -22,9 +22,6 @@ from piano_policy.replay import ReplayBuffer
 from piano_sim.actions import actuator_to_canonical
 from piano_sim.observation import flatten_observation
 
-# Steps of a later episode after which the current one's missing parts are taken as lost: the
-# lockstep graph cannot run that far ahead of a message that is merely late.
-SETTLE_STEPS = 20
 PARTS = ("observation", "command", "reward")  # of a step, as the assembler joins them
 # the graph's stream -> (message type, the assembler's method that takes it)
 STREAMS = {
@@ -71,6 +68,7 @@ class TransitionAssembler:
         self._played = {}  # episode -> steps known played: END's step, else the last reward's
         self._ended = set()
         self._stored = {}  # episode -> its transitions in the replay
+        self._latest = {}  # part -> the highest (episode, step) its topic delivered
         self.missing = Counter()
         """Why the stream was cut, by the part a step lacked (observation, command, reward,
         next state)."""
@@ -95,6 +93,7 @@ class TransitionAssembler:
         if command.shape == (len(self.ctrl_range),) and np.isfinite(command).all():
             canonical = np.clip(actuator_to_canonical(command, self.ctrl_range), -1.0, 1.0)
             self.actions[(msg.episode, msg.step)] = canonical.astype(np.float32)
+        self._delivered("command", (msg.episode, msg.step))
         self._feed()
 
     def add_reward(self, msg):
@@ -103,6 +102,7 @@ class TransitionAssembler:
             self._played[msg.episode] = max(self._played.get(msg.episode, 0), msg.step + 1)
         if msg.episode > self._finished:
             self.rewards[(msg.episode, msg.step)] = float(msg.total)
+        self._delivered("reward", (msg.episode, msg.step))
         self._feed()
 
     def add_episode(self, msg):
@@ -111,6 +111,7 @@ class TransitionAssembler:
             self._played[msg.episode] = msg.step
             if msg.episode > self._finished:
                 self.ends[msg.episode] = (msg.step, bool(msg.terminated))
+        self._delivered("episode", (msg.episode, msg.event))
         self._feed()
 
     @property
@@ -141,6 +142,7 @@ class TransitionAssembler:
         for episode, step, observation in self.joiner.ready():
             if episode > self._finished:
                 self.observations[(episode, step)] = flatten_observation(observation)
+            self._delivered("observation", (episode, step))
         self._feed()
 
     def _feed(self):
@@ -151,7 +153,7 @@ class TransitionAssembler:
             end = self.ends.get(self.episode)
             if end is not None and self.next_step == end[0]:
                 final = self.observations.pop(key, None)
-                if final is None and not self._settled():
+                if final is None and not self._lost("observation", key):
                     return  # the final state may still be on its way
                 self._cut(final)
                 self.episodes += 1
@@ -159,13 +161,14 @@ class TransitionAssembler:
                 self.episode = None
                 continue
             parts = (self.observations.get(key), self.actions.get(key), self.rewards.get(key))
-            if any(part is None for part in parts) or not self._step_followed(end):
-                if not self._settled():
-                    return
-                lacking = [n for n, p in zip(PARTS, parts) if p is None] or ["next state"]
-                self.missing.update(lacking)
+            missing = self._missing(parts, end)
+            if not all(lost for _, lost in missing):
+                return  # a part is still on its way
+            if any(name != "end" for name, _ in missing):
+                self.missing.update(name for name, _ in missing)
                 self._skip_gap()
                 continue
+            # complete (if the END is lost, the step is the last of a truncated episode)
             terminal = end is not None and end[1] and self.next_step + 1 == end[0]
             obs, action, reward = parts
             self.replay.add(self.stream, obs, action, reward, 0.0 if terminal else 1.0)
@@ -176,12 +179,35 @@ class TransitionAssembler:
             self._stored[self.episode] = self._stored.get(self.episode, 0) + 1
             self.next_step += 1
 
-    def _step_followed(self, end):
-        """Whether the current step's next observation is known, and whether it is the final
-        state is known too: the sim's reward for the next step (so the episode went on), or
-        the episode's END (which says whether it terminated)."""
-        following = (self.episode, self.next_step + 1)
-        return following in self.observations and (end is not None or following in self.rewards)
+    def _missing(self, parts, end):
+        """What the current step lacks, each with whether it is lost for good: its observation,
+        command or reward, the next state, and (for its discount) whether that next state is
+        the episode's last ("end": the END, or the next step's reward if the episode went on).
+
+        Each topic delivers in order, so a part is lost once its topic has delivered a later
+        one; the topics are not ordered among themselves (a backlogged executor may deliver one
+        topic's messages far ahead of another's)."""
+        episode, step = self.episode, self.next_step
+        missing = [(name, self._lost(name, (episode, step)))
+                   for name, part in zip(PARTS, parts) if part is None]  # fmt: skip
+        following = (episode, step + 1)
+        if following not in self.observations:
+            missing.append(("next state", self._lost("observation", following)))
+        elif end is None and following not in self.rewards:
+            # a later reward of this episode says it went on; only the END says how it ended
+            went_on = episode == self._latest.get("reward", following)[0] and self._lost(
+                "reward", following
+            )
+            missing.append(("end", went_on or self._lost("episode", (episode, END_EVENT))))
+        return missing
+
+    def _delivered(self, part, key):
+        self._latest[part] = max(self._latest.get(part, key), key)
+
+    def _lost(self, part, key):
+        """Whether ``part`` of ``key`` (episode, step) will never come: the end of a bag, or its
+        topic has delivered a later one."""
+        return self._flushing or self._latest.get(part, key) > key
 
     def _cut(self, final):
         """Ends the stream's run of steps: ``final`` (None: unknown) follows the last one."""
@@ -204,22 +230,14 @@ class TransitionAssembler:
             self._forget(self.episode)
             self.episode = None
 
-    def _settled(self):
-        """Whether the current episode's missing parts will never come: the end of a bag, or
-        the graph is well into a later episode (its END known, or SETTLE_STEPS of it seen).
-        The topics are not ordered among themselves, so a later episode's first states may
-        arrive before this one's last command, reward or END."""
-        if self._flushing or any(e > self.episode for e in self.ends):
-            return True
-        return any(e > self.episode and s >= SETTLE_STEPS for e, s in self.observations)
-
     def _start_next_episode(self):
-        """Start the oldest episode at step 0, or, once settled, at its first observation."""
+        """Start the oldest episode at step 0, or at its first observation once the earlier
+        ones are lost."""
         if not self.observations:
             return False
         episode, step = min(self.observations)
         self.episode, self.next_step = episode, 0
-        if step > 0 and not self._settled():
+        if step > 0 and not self._lost("observation", (episode, 0)):
             self.episode = None  # its first steps may still be on their way
             return False
         self.next_step = step

@@ -173,9 +173,10 @@ def test_the_learners_assembler_gets_both_episodes_whole(seed):
         assert np.array_equal(transitions.next_obs[row], expected[(episode, step + 1)])
 
 
-def delayed(messages, kind, episode, by):
-    """`messages` with those of stream `kind` of `episode` each `by` places later (in order)."""
-    moved = [i for i, (k, msg) in enumerate(messages) if k == kind and msg.episode == episode]
+def delayed(messages, kind, by):
+    """`messages` with those of stream `kind` each `by` places later (still in their order, as
+    one publisher's topic is delivered)."""
+    moved = [i for i, (k, _) in enumerate(messages) if k == kind]
     times = np.arange(len(messages), dtype=float)
     times[moved] += by + 0.5
     return [messages[i] for i in np.argsort(times, kind="stable")]
@@ -193,8 +194,8 @@ def test_a_late_end_or_command_keeps_every_transition_and_the_terminal_discount(
     for kind, msg in messages:
         if kind == "episode" and msg.episode == 0:
             msg.terminated = True  # the last transition of episode 0 must get discount 0
-    # episode 0's END (or its commands, or rewards) arrive after episode 1's first steps
-    messages = delayed(messages, late, 0, by=15)
+    # episode 0's END (or its last commands, or rewards) arrive after episode 1's first steps
+    messages = delayed(messages, late, by=15)
     layout = ObservationLayout.from_space(observation_space(10, physics.joints_per_hand))
     replay = ReplayBuffer(layout, 45, capacity=100)
     assembler = TransitionAssembler(replay, physics.joint_names, physics.ctrl_range)
