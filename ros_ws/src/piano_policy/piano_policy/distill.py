@@ -1,0 +1,563 @@
+"""Distillation of the scripted expert into an actor by DAgger (``ros2 run piano_policy distill``).
+
+Round 0 records the teacher's own episodes, executed with small seeded Gaussian noise on its
+canonical commands for coverage and labelled with its clean commands (DART). Each later round
+plays the current student (the first episode deterministic, the others noisy), executing the
+teacher's command instead at a share beta of the steps (halved every round) so that an early
+student that falls off the piece still visits the states the piece passes through; every step
+is labelled with the teacher's clean command at the state visited. All rounds' labels are kept,
+and the actor is trained on the whole aggregate each round.
+
+The teacher (``piano_expert.expert.Expert``) acts from the step and the measured joint
+positions alone and keeps no state between calls, so any visited state can be relabelled. The
+``search`` teacher plays one clean episode with ``piano_expert.forearm_search`` first and then
+keeps the forearm offsets it found: the expert with those offsets is as cheap as the plan and,
+on the search's path, plays exactly what the search played.
+
+The actor regresses its deterministic output tanh(mean) onto the teacher's canonical commands:
+the actuators are a linear map of canonical actions, so an error there is an error of the
+command itself, while the pre-tanh mean against atanh of clipped targets would weigh most the
+commands at the ends of their ranges (a third of them here), where anything beyond the end is
+clipped to the same command. Each dimension's squared error is divided by the variance of its
+labels in round 0 (``target_weighting="std"``): a forearm slide's centimetre, which decides the
+key, is a few hundredths of its canonical range. The sustain pedal is a classification (binary
+cross-entropy of the pre-tanh mean as the logit of "down"). The joint positions are
+standardised with round 0's statistics while training, folded into the first layer when the
+actor is saved, so a checkpoint is a plain actor that ``Policy.from_checkpoint`` and the policy
+node load. The learning rate decays by a cosine over each round's updates.
+
+Every round the deterministic student plays the piece (seed 0) and its key and pedal
+precision, recall and F1 (``piano_eval``) go to ``metrics.csv``; its actor is saved as
+``rounds/round_NN.pt``, the best by key F1 as ``best.pt``. ``--resume`` continues after the
+last finished round: its labels (``data/round_NN.npz``), weights and statistics are in
+``state.pt``, and each round's random numbers come from (seed, round) alone, so a resumed run
+ends as the uninterrupted one.
+
+    ros2 run piano_policy distill --piece twinkle --encoder rnn --out runs/distill_twinkle
+"""
+
+import argparse
+import copy
+import csv
+import dataclasses
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from piano_policy import checkpoint
+from piano_policy.config import ConfigError, from_dict, to_dict
+from piano_policy.envs import PIANO, EnvSpecError, make_env, parse_options
+from piano_policy.layout import GOAL, ObservationLayout
+from piano_policy.networks import Actor, NetworkConfig
+from piano_policy.policy import Policy
+
+JOINT_PARTS = ("lh_shadow_hand/joints_pos", "rh_shadow_hand/joints_pos")
+MIN_JOINT_STD = 0.01  # rad or m: a joint the teacher hardly moves is not blown up
+MIN_TARGET_STD = 0.05  # canonical: nor is a command it hardly changes weighed without bound
+FINAL_LR_FRACTION = 0.02  # where each round's cosine decay ends
+STATE_FORMAT = "piano_policy.distill/1"
+METRICS = (
+    "round",
+    "labels",
+    "new_labels",
+    "beta",
+    "loss",
+    "key_precision",
+    "key_recall",
+    "key_f1",
+    "sustain_precision",
+    "sustain_recall",
+    "sustain_f1",
+    "collect_s",
+    "train_s",
+    "eval_s",
+    "cpu_s",
+)
+
+
+@dataclass(frozen=True)
+class DistillConfig:
+    """The settings of a distillation run (saved with it; a resume must use the same)."""
+
+    piece: str = "twinkle"
+    """the piece (a name of piano_score.music)"""
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    """the student's architecture"""
+    rounds: int = 8
+    """DAgger rounds, round 0 (the teacher's own episodes) included"""
+    episodes_per_round: int = 8
+    """episodes recorded per round"""
+    noise: tuple[float, ...] = (0.03, 0.1)
+    """std of the Gaussian noise on the executed canonical actions; the noisy episodes of a
+    round cycle through these scales (the first episode of a round has none)"""
+    beta: float = 0.5
+    """share of the steps of round 1 that execute the teacher's command; halved every round"""
+    updates_per_round: int = 5000
+    """Adam steps on the aggregate per round"""
+    batch_size: int = 256
+    lr: float = 1e-3
+    """initial learning rate of each round (cosine decay to 2 % of it)"""
+    target_weighting: Literal["std", "none"] = "std"
+    """weigh each command's squared error by 1 / its variance in round 0, or all alike"""
+    teacher: Literal["plan", "search"] = "plan"
+    """the expert's plan, or the plan with the forearm offsets its search finds in one episode"""
+    env_options: tuple[str, ...] = ()
+    """KEY=VALUE options of the piano env"""
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("rounds", "episodes_per_round", "updates_per_round", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.noise or min(self.noise) < 0:
+            raise ConfigError(f"noise needs one or more scales >= 0, got {self.noise}")
+        if not 0 <= self.beta <= 1:
+            raise ConfigError(f"beta must be in [0, 1], got {self.beta}")
+        if self.lr <= 0:
+            raise ConfigError(f"lr must be > 0, got {self.lr}")
+        if self.target_weighting not in ("std", "none"):
+            raise ConfigError(f"unknown target_weighting {self.target_weighting!r}")
+        if self.teacher not in ("plan", "search"):
+            raise ConfigError(f"unknown teacher {self.teacher!r}: use plan or search")
+
+    def beta_of(self, round_index: int) -> float:
+        """The share of teacher-executed steps in a round (1 in round 0)."""
+        return 1.0 if round_index == 0 else self.beta * 0.5 ** (round_index - 1)
+
+    def noise_of(self, episode: int) -> float:
+        """The noise scale of a round's episode: none for the first, then the scales in turn."""
+        return 0.0 if episode == 0 else self.noise[(episode - 1) % len(self.noise)]
+
+
+def round_seed(seed: int, round_index: int, stream: int) -> int:
+    """The seed of one of a round's random streams (0 collection, 1 training)."""
+    sequence = np.random.SeedSequence(seed, spawn_key=(round_index, stream))
+    return int(sequence.generate_state(1, np.uint32)[0])
+
+
+class Teacher:
+    """The expert of the env's piece, asked for canonical commands at any visited state.
+
+    Args:
+        env: the ``piano_sim.env.PianoEnv`` played.
+        piece: its piece name.
+        kind: ``plan``, or ``search`` (plays one clean episode with the forearm search first).
+    """
+
+    def __init__(self, env, piece: str, kind: str):
+        from piano_expert.expert import Expert
+        from piano_sim.env import load_trajectory
+        from piano_sim.goal import prepend_silence
+
+        task_config = env.task.config
+        trajectory = load_trajectory(piece, task_config.control_timestep)
+        silence = round(task_config.initial_buffer_time / task_config.control_timestep)
+        trajectory = prepend_silence(trajectory, silence)  # the piece as the episode plays it
+        self.env = env
+        self.expert = Expert(trajectory, env.physics)
+        if kind == "search":
+            from piano_eval.episodes import play_episode
+            from piano_expert.forearm_search import ForearmSearch
+
+            search = ForearmSearch(Expert(trajectory, env.physics), env.physics)
+            play_episode(env, search, seed=0)
+            self.expert.shift_forearms(search.offsets)
+
+    @property
+    def skipped_notes(self) -> int:
+        """Notes the expert cannot finger (not played, not taught)."""
+        return len(self.expert.skipped_notes)
+
+    def command(self, step: int) -> np.ndarray:
+        """The actuator command (A,) for the env's current state at ``step``."""
+        return self.expert.act(step, self.env.physics.joint_positions)
+
+
+def to_canonical(command: np.ndarray, ctrl_range: np.ndarray) -> np.ndarray:
+    """An actuator command as a canonical action, clipped to [-1, 1]."""
+    from piano_sim.actions import actuator_to_canonical
+
+    return np.clip(actuator_to_canonical(command, ctrl_range), -1.0, 1.0)
+
+
+def record_episode(
+    env, teacher: Teacher, student: Policy | None, noise: float, beta: float, rng
+) -> tuple[np.ndarray, np.ndarray]:
+    """Plays one episode and labels every state it visits with the teacher's command.
+
+    Each step executes the teacher's canonical command with probability ``beta`` (always
+    without a student), else the student's deterministic one, plus N(0, noise²) on each
+    dimension, clipped; an unperturbed teacher step applies its command as given.
+
+    Returns:
+        The flat observations (T, D) float32 and the teacher's canonical commands (T, A).
+    """
+    from piano_sim.actions import canonical_to_actuator
+
+    ctrl_range = env.physics.ctrl_range
+    observation = env.flatten(env.reset(seed=0)[0])
+    observations, labels = [], []
+    for step in range(env.num_steps):
+        command = teacher.command(step)
+        label = to_canonical(command, ctrl_range)
+        observations.append(observation)
+        labels.append(label)
+        by_teacher = student is None or rng.random() < beta
+        action = label if by_teacher else student.act(observation)
+        if noise > 0:
+            action = action + noise * rng.standard_normal(action.shape)
+        if not (by_teacher and noise == 0):
+            command = canonical_to_actuator(action, ctrl_range)
+        result, _, terminated, truncated, _ = env.step_command(command)
+        observation = env.flatten(result)
+        if terminated or truncated:
+            break
+    return np.array(observations, np.float32), np.array(labels, np.float32)
+
+
+@dataclass
+class Statistics:
+    """Round 0's statistics: the observation standardisation and the command weights."""
+
+    obs_mean: torch.Tensor
+    obs_std: torch.Tensor
+    target_weights: torch.Tensor
+
+    @classmethod
+    def of(
+        cls, layout: ObservationLayout, obs: np.ndarray, labels: np.ndarray, weighting: str
+    ) -> "Statistics":
+        """Joint positions standardised (other parts, 0..1 already, left as they are); the
+        commands weighed by their inverse variance (normalised to mean 1), the pedal by 1."""
+        mean, std = np.zeros(layout.size), np.ones(layout.size)
+        columns = joint_columns(layout)
+        mean[columns] = obs[:, columns].mean(axis=0)
+        std[columns] = np.maximum(obs[:, columns].std(axis=0), MIN_JOINT_STD)
+        weights = np.ones(labels.shape[1] - 1)
+        if weighting == "std":
+            weights = 1.0 / np.maximum(labels[:, :-1].std(axis=0), MIN_TARGET_STD) ** 2
+            weights /= weights.mean()
+        as_tensor = lambda a: torch.tensor(a, dtype=torch.float32)  # noqa: E731
+        return cls(as_tensor(mean), as_tensor(std), as_tensor(weights))
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def joint_columns(layout: ObservationLayout) -> np.ndarray:
+    """The columns of the flat observation that hold joint positions."""
+    return np.concatenate([np.arange(layout.size)[layout.slices[p]] for p in JOINT_PARTS])
+
+
+def first_layer(actor: Actor, layout: ObservationLayout) -> tuple[torch.nn.Linear, np.ndarray]:
+    """The Linear layer that reads the joint positions, and its input column of each of
+    ``joint_columns``: the MLP's first layer reads the flat observation, a sequence encoder's
+    reads (sequence feature, static part)."""
+    linear, joints = actor.trunk[0], joint_columns(layout)
+    if actor.encoder.sequence is None:
+        return linear, joints
+    goal = layout.slices[GOAL]
+    static = np.concatenate([np.arange(goal.start), np.arange(goal.stop, layout.size)])
+    return linear, actor.encoder.sequence.out_size + np.searchsorted(static, joints)
+
+
+def folded_policy(policy: Policy, stats: Statistics) -> Policy:
+    """A copy of ``policy``, trained on standardised observations, that reads raw ones: the
+    standardisation folded into the first layer that reads the joints."""
+    folded = Policy(policy.layout, policy.network, copy.deepcopy(policy.actor))
+    linear, columns = first_layer(folded.actor, folded.layout)
+    joints = joint_columns(policy.layout)
+    with torch.no_grad():
+        scale = 1.0 / stats.obs_std[joints]
+        weight = linear.weight[:, columns]
+        linear.bias -= weight @ (stats.obs_mean[joints] * scale)
+        linear.weight[:, columns] = weight * scale
+    return folded
+
+
+def train_round(
+    policy: Policy, obs: torch.Tensor, labels: torch.Tensor, stats: Statistics, config, seed
+) -> float:
+    """``updates_per_round`` Adam steps of the distillation loss on random batches of the
+    aggregate (standardised observations); returns the mean loss of the last tenth."""
+    actor = policy.actor
+    actor.train()
+    generator = torch.Generator().manual_seed(seed)
+    optimizer = torch.optim.Adam(actor.parameters(), lr=config.lr)
+    steps = config.updates_per_round
+
+    def decay(update: int) -> float:
+        cosine = 0.5 * (1 + math.cos(math.pi * update / steps))
+        return FINAL_LR_FRACTION + (1 - FINAL_LR_FRACTION) * cosine
+
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, decay)
+    standard = (obs - stats.obs_mean) / stats.obs_std
+    pedal_down = (labels[:, -1] > 0).float()
+    losses = []
+    for _ in range(steps):
+        batch = torch.randint(len(obs), (config.batch_size,), generator=generator)
+        mean, _ = actor(standard[batch])
+        error = (torch.tanh(mean[:, :-1]) - labels[batch, :-1]).square()
+        regression = (error * stats.target_weights).mean()
+        pedal = F.binary_cross_entropy_with_logits(mean[:, -1], pedal_down[batch])
+        loss = regression + pedal
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        schedule.step()
+        losses.append(loss.item())
+    actor.eval()
+    return float(np.mean(losses[-max(1, steps // 10) :]))
+
+
+def evaluate(env, policy: Policy) -> dict:
+    """The deterministic student's key and pedal P/R/F1 on one episode (seed 0)."""
+    from piano_eval.episodes import play_episode
+    from piano_policy.network_player import NetworkPlayer
+
+    return play_episode(env, NetworkPlayer(policy, env), seed=0).scores()
+
+
+class Distiller:
+    """A distillation run in ``out``: rounds, their data, checkpoints and metrics.
+
+    Args:
+        config: the run's settings.
+        out: its directory.
+        resume: continue after the last finished round of a run already there.
+
+    Raises:
+        ConfigError: a run is already in ``out`` (without resume), or another config's.
+        EnvSpecError: the piece or an env option cannot make the env.
+    """
+
+    def __init__(self, config: DistillConfig, out: str | Path, resume: bool = False):
+        self.config, self.out = config, Path(out)
+        self.state_path = self.out / "state.pt"
+        wrapped = make_env(PIANO, config.piece, parse_options(config.env_options), config.seed)
+        self.env = wrapped.unwrapped
+        self.layout = wrapped.layout
+        self.policy = Policy.fresh(self.layout, config.network, config.seed)
+        self.stats: Statistics | None = None
+        self.next_round, self.best_f1 = 0, -1.0
+        if self.state_path.exists():
+            if not resume:
+                raise ConfigError(f"{self.out} already holds a run: pass --resume or a new --out")
+            self._load_state()
+        self.teacher = Teacher(self.env, config.piece, config.teacher)
+        self.data = [self._load_round(r) for r in range(self.next_round)]
+
+    def run(self, progress: bool = True) -> list[dict]:
+        """Plays the remaining rounds; returns all rounds' metrics rows."""
+        total = self.config.rounds
+        with tqdm(
+            total=total,
+            initial=self.next_round,
+            desc="distill",
+            unit="round",
+            disable=not progress,
+        ) as bar:
+            while self.next_round < total:
+                row = self.play_round(self.next_round)
+                bar.set_postfix(key_f1=f"{row['key_f1']:.3f}", labels=row["labels"])
+                bar.update()
+        return self.metrics()
+
+    def play_round(self, index: int) -> dict:
+        """Records, aggregates, trains, evaluates and saves one round; its metrics row."""
+        config = self.config
+        started, cpu = time.perf_counter(), time.process_time()
+        rng = np.random.default_rng(round_seed(config.seed, index, 0))
+        student = None if index == 0 else folded_policy(self.policy, self.stats)
+        beta = config.beta_of(index)
+        recorded = [
+            record_episode(self.env, self.teacher, student, config.noise_of(e), beta, rng)
+            for e in range(config.episodes_per_round)
+        ]
+        obs = np.concatenate([o for o, _ in recorded])
+        labels = np.concatenate([a for _, a in recorded])
+        self._save_round(index, obs, labels)
+        self.data.append((obs, labels))
+        if self.stats is None:
+            self.stats = Statistics.of(self.layout, obs, labels, config.target_weighting)
+        collected = time.perf_counter()
+        all_obs = torch.from_numpy(np.concatenate([o for o, _ in self.data]))
+        all_labels = torch.from_numpy(np.concatenate([a for _, a in self.data]))
+        loss = train_round(
+            self.policy, all_obs, all_labels, self.stats, config, round_seed(config.seed, index, 1)
+        )
+        trained = time.perf_counter()
+        student = folded_policy(self.policy, self.stats)
+        scores = evaluate(self.env, student)
+        evaluated = time.perf_counter()
+        student.save(self.out / "rounds" / f"round_{index:02d}.pt")
+        if scores["key_f1"] > self.best_f1:
+            self.best_f1 = scores["key_f1"]
+            student.save(self.out / "best.pt")
+        row = {
+            "round": index,
+            "labels": len(all_obs),
+            "new_labels": len(obs),
+            "beta": beta,
+            "loss": loss,
+            **scores,
+            "collect_s": collected - started,
+            "train_s": trained - collected,
+            "eval_s": evaluated - trained,
+            "cpu_s": time.process_time() - cpu + self._previous_cpu(),
+        }
+        self._append_metrics(row)
+        self.next_round = index + 1
+        self._save_state()
+        return row
+
+    def metrics(self) -> list[dict]:
+        """The rows of ``metrics.csv`` of the finished rounds."""
+        path = self.out / "metrics.csv"
+        if not path.exists():
+            return []
+        with path.open(newline="") as file:
+            rows = [dict(row) for row in csv.DictReader(file)]
+        return [row for row in rows if int(row["round"]) < self.next_round]
+
+    def _previous_cpu(self) -> float:
+        rows = self.metrics()
+        return float(rows[-1]["cpu_s"]) if rows else 0.0
+
+    def _append_metrics(self, row: dict) -> None:
+        # Rows of a round that did not finish (a run killed before saving its state) go.
+        kept = [r for r in self.metrics() if int(r["round"]) < row["round"]]
+        rows = [*kept, {k: ("" if v is None else v) for k, v in row.items()}]
+
+        def write(file):
+            text = _csv_text(rows)
+            file.write(text.encode())
+
+        checkpoint.atomic_write(self.out / "metrics.csv", write)
+
+    def _save_round(self, index: int, obs: np.ndarray, labels: np.ndarray) -> None:
+        path = self.out / "data" / f"round_{index:02d}.npz"
+        checkpoint.atomic_write(path, lambda file: np.savez(file, obs=obs, labels=labels))
+
+    def _load_round(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        path = self.out / "data" / f"round_{index:02d}.npz"
+        try:
+            with np.load(path) as data:
+                return data["obs"], data["labels"]
+        except (OSError, KeyError, ValueError) as error:
+            raise ConfigError(f"cannot resume: the labels of round {index} ({path}): {error}")
+
+    def _save_state(self) -> None:
+        state = {
+            "format": STATE_FORMAT,
+            "config": to_dict(self.config),
+            "next_round": self.next_round,
+            "best_f1": self.best_f1,
+            "actor": self.policy.actor.state_dict(),
+            "stats": self.stats.to_dict(),
+        }
+        checkpoint.atomic_write(self.state_path, lambda file: torch.save(state, file))
+
+    def _load_state(self) -> None:
+        try:
+            state = torch.load(self.state_path, map_location="cpu", weights_only=True)
+        except Exception as error:  # torch raises many types for damaged files
+            raise ConfigError(f"cannot resume from {self.state_path}: {error}") from None
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            raise ConfigError(f"{self.state_path} is not a distillation state")
+        saved = from_dict(DistillConfig, state["config"])
+        if dataclasses.replace(saved, rounds=self.config.rounds) != self.config:
+            differences = ", ".join(
+                f"{f.name}={getattr(saved, f.name)!r} (now {getattr(self.config, f.name)!r})"
+                for f in dataclasses.fields(DistillConfig)
+                if f.name != "rounds" and getattr(saved, f.name) != getattr(self.config, f.name)
+            )
+            raise ConfigError(f"cannot resume a run of other settings: {differences}")
+        self.policy.actor.load_state_dict(state["actor"])
+        self.stats = Statistics(**state["stats"])
+        self.next_round, self.best_f1 = state["next_round"], state["best_f1"]
+
+
+def _csv_text(rows: list[dict]) -> str:
+    import io
+
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=METRICS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return text.getvalue()
+
+
+def parse_args(argv=None) -> tuple[DistillConfig, Path, bool]:
+    """The run's config, directory and resume flag from the command line."""
+    defaults = DistillConfig()
+    parser = argparse.ArgumentParser(prog="distill", description=__doc__.splitlines()[0])
+    parser.add_argument("--piece", default=defaults.piece)
+    parser.add_argument(
+        "--encoder",
+        default=defaults.network.encoder,
+        choices=("mlp", "rnn", "gru", "lstm", "attention"),
+    )
+    for name in ("rounds", "episodes_per_round", "updates_per_round", "batch_size", "seed"):
+        parser.add_argument(
+            "--" + name.replace("_", "-"), type=int, default=getattr(defaults, name)
+        )
+    parser.add_argument("--noise", type=float, nargs="+", default=list(defaults.noise))
+    parser.add_argument("--beta", type=float, default=defaults.beta)
+    parser.add_argument("--lr", type=float, default=defaults.lr)
+    parser.add_argument("--target-weighting", choices=("std", "none"), default="std")
+    parser.add_argument("--teacher", choices=("plan", "search"), default=defaults.teacher)
+    parser.add_argument("--env-options", nargs="*", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--out", type=Path, required=True, help="the run's directory")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out")
+    args = parser.parse_args(argv)
+    config = DistillConfig(
+        piece=args.piece,
+        network=NetworkConfig(encoder=args.encoder),
+        rounds=args.rounds,
+        episodes_per_round=args.episodes_per_round,
+        noise=tuple(args.noise),
+        beta=args.beta,
+        updates_per_round=args.updates_per_round,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        target_weighting=args.target_weighting,
+        teacher=args.teacher,
+        env_options=tuple(args.env_options),
+        seed=args.seed,
+    )
+    return config, args.out, args.resume
+
+
+def main(argv=None) -> int:
+    """Entry point of ``distill``: parses flags, distils, returns the exit status."""
+    torch.set_num_threads(1)
+    try:
+        config, out, resume = parse_args(argv)
+        distiller = Distiller(config, out, resume)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(to_dict(config), indent=2) + "\n")
+        rows = distiller.run()
+    except (ConfigError, EnvSpecError, checkpoint.CheckpointError, OSError) as error:
+        print(f"distill: error: {error}", file=sys.stderr)
+        return 2
+    best = max(rows, key=lambda row: float(row["key_f1"]))
+    print(
+        f"distill: best round {best['round']}: key F1 {float(best['key_f1']):.3f} "
+        f"(P {float(best['key_precision']):.3f}, R {float(best['key_recall']):.3f}); "
+        f"{out / 'best.pt'}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""DAgger distillation of the expert: labels, aggregation, checkpoints and resume, on Twinkle."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from piano_expert.expert import Expert
+from piano_policy.distill import (
+    DistillConfig,
+    Distiller,
+    Statistics,
+    Teacher,
+    folded_policy,
+    main,
+    record_episode,
+    to_canonical,
+)
+from piano_policy.envs import PIANO, make_env
+from piano_policy.policy import Policy
+from piano_score.music import load_score
+
+torch.set_num_threads(1)
+
+PIECE = "twinkle"
+TIMING = ("collect_s", "train_s", "eval_s", "cpu_s")
+
+
+class WatchedTeacher(Teacher):
+    """The real teacher, noting the joint positions of every state it is asked about."""
+
+    def __init__(self, env, piece, kind):
+        super().__init__(env, piece, kind)
+        self.asked = []
+
+    def command(self, step):
+        self.asked.append((step, self.env.physics.joint_positions.copy()))
+        return super().command(step)
+
+
+@pytest.fixture(scope="module")
+def wrapped_env():
+    return make_env(PIANO, PIECE, {}, seed=0)
+
+
+def tiny_config(small_network, encoder="rnn", **changes) -> DistillConfig:
+    values = dict(
+        piece=PIECE,
+        network=small_network(encoder),
+        rounds=2,
+        episodes_per_round=1,
+        updates_per_round=20,
+        batch_size=32,
+    )
+    return DistillConfig(**{**values, **changes})
+
+
+def test_labels_are_the_clean_teacher_commands_at_the_states_the_student_visits(
+    wrapped_env, small_network
+):
+    env = wrapped_env.unwrapped
+    teacher = WatchedTeacher(env, PIECE, "plan")
+    student = Policy.fresh(wrapped_env.layout, small_network("rnn"), seed=1)
+    rng = np.random.default_rng(0)
+    obs, labels = record_episode(env, teacher, student, noise=0.05, beta=0.5, rng=rng)
+    assert len(obs) == len(labels) == env.num_steps == len(teacher.asked)
+    # An expert of its own, asked afresh at each visited state, gives the same labels.
+    expert = Expert(load_score(PIECE).trajectory(), env.physics)
+    rh = wrapped_env.layout.slices["rh_shadow_hand/joints_pos"]
+    for (step, joints), observation, label in zip(teacher.asked, obs, labels, strict=True):
+        expected = to_canonical(expert.act(step, joints), env.physics.ctrl_range)
+        assert np.array_equal(label, expected.astype(np.float32))
+        assert np.array_equal(observation[rh], joints[: rh.stop - rh.start].astype(np.float32))
+    # The student (and the noise) steered: these are not the teacher's own states.
+    clean_obs, clean_labels = record_episode(env, teacher, None, noise=0.0, beta=1.0, rng=rng)
+    assert not np.array_equal(obs, clean_obs)
+    assert np.abs(clean_labels).max() <= 1.0
+
+
+@pytest.mark.parametrize("encoder", ["mlp", "rnn"])
+def test_the_folded_policy_reads_raw_observations_as_the_trained_one_standardised(
+    wrapped_env, small_network, encoder
+):
+    env = wrapped_env.unwrapped
+    teacher = Teacher(env, PIECE, "plan")
+    obs, labels = record_episode(env, teacher, None, 0.1, 1.0, np.random.default_rng(0))
+    stats = Statistics.of(wrapped_env.layout, obs, labels, "std")
+    policy = Policy.fresh(wrapped_env.layout, small_network(encoder), seed=2)
+    standard = ((torch.from_numpy(obs) - stats.obs_mean) / stats.obs_std).numpy()
+    expected = policy.act(standard)
+    folded = folded_policy(policy, stats)
+    np.testing.assert_allclose(folded.act(obs), expected, atol=2e-5)
+    assert not np.allclose(policy.act(obs), expected, atol=1e-3)  # the folding mattered
+    assert stats.target_weights.mean().item() == pytest.approx(1.0)
+
+
+def test_a_run_aggregates_its_rounds_and_saves_policy_checkpoints(
+    wrapped_env, small_network, tmp_path
+):
+    config = tiny_config(small_network)
+    rows = Distiller(config, tmp_path / "run").run(progress=False)
+    steps = wrapped_env.unwrapped.num_steps
+    assert [int(r["round"]) for r in rows] == [0, 1]
+    assert [int(r["labels"]) for r in rows] == [steps, 2 * steps]
+    assert [float(r["beta"]) for r in rows] == [1.0, config.beta]
+    for row in rows:
+        assert 0.0 <= float(row["key_f1"]) <= 1.0 and row["sustain_f1"] == ""  # no pedal
+    best = max(rows, key=lambda r: float(r["key_f1"]))
+    for name in ("rounds/round_00.pt", "rounds/round_01.pt", "best.pt"):
+        policy = Policy.from_checkpoint(
+            tmp_path / "run" / name, layout=wrapped_env.layout, network=config.network
+        )
+        assert policy.action_dim == 45
+    best_policy = Policy.from_checkpoint(tmp_path / "run" / "best.pt")
+    round_policy = Policy.from_checkpoint(
+        tmp_path / "run" / f"rounds/round_{best['round']:0>2}.pt"
+    )
+    probe = np.random.default_rng(0).random((3, wrapped_env.layout.size), np.float32)
+    assert np.array_equal(best_policy.act(probe), round_policy.act(probe))
+
+
+def test_a_resumed_run_ends_as_the_uninterrupted_one(small_network, tmp_path):
+    config = tiny_config(small_network, "mlp")
+    whole = Distiller(config, tmp_path / "whole").run(progress=False)
+    first = Distiller(dataclasses.replace(config, rounds=1), tmp_path / "split")
+    assert len(first.run(progress=False)) == 1
+    with pytest.raises(ValueError, match="pass --resume"):
+        Distiller(config, tmp_path / "split")
+    with pytest.raises(ValueError, match="lr=0.001 \\(now 0.002\\)"):
+        Distiller(dataclasses.replace(config, lr=2e-3), tmp_path / "split", resume=True)
+    resumed = Distiller(config, tmp_path / "split", resume=True).run(progress=False)
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING} for r in rows]  # noqa: E731
+    assert strip(resumed) == strip(whole)
+    for name in ("rounds/round_01.pt", "best.pt"):
+        probe = np.random.default_rng(1).random((4, 1130), np.float32)
+        a = Policy.from_checkpoint(tmp_path / "whole" / name).act(probe)
+        b = Policy.from_checkpoint(tmp_path / "split" / name).act(probe)
+        assert np.array_equal(a, b)
+    with np.load(tmp_path / "split" / "data" / "round_01.npz") as data:
+        assert data["obs"].shape == (161, 1130) and data["labels"].shape == (161, 45)
+
+
+def test_the_command_line_refuses_bad_settings_in_one_line(tmp_path, capsys):
+    for bad, reason in (
+        (["--rounds", "0"], "rounds must be >= 1, got 0"),
+        (["--piece", "no_such_piece"], "no_such_piece"),
+        (["--noise", "-0.1"], "noise needs one or more scales >= 0"),
+    ):
+        assert main([*bad, "--out", str(tmp_path / "run")]) == 2
+        error = capsys.readouterr().err
+        assert error.startswith("distill: error: ") and reason in error
+        assert len(error.strip().splitlines()) == 1
+    assert not (tmp_path / "run" / "state.pt").exists()
