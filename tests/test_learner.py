@@ -22,7 +22,7 @@ def short_trajectory(steps):
     )  # fmt: skip
 
 
-def test_transitions_from_messages_in_any_order_equal_the_env_rollout():
+def test_transitions_from_topics_interleaved_in_any_order_equal_the_env_rollout():
     from sensor_msgs.msg import JointState
 
     from piano_interfaces.msg import EpisodeEvent, HandCommand, KeyboardState, RewardTerms
@@ -71,7 +71,12 @@ def test_transitions_from_messages_in_any_order_equal_the_env_rollout():
     messages += state(STEPS)
     messages.append(("episode", EpisodeEvent(event=EpisodeEvent.END, episode=7, step=STEPS)))
 
-    for i in rng.permutation(len(messages)):
+    # the topics interleaved at random, each in its order (as DDS delivers a publisher's topic)
+    times = rng.permutation(len(messages)).astype(float)
+    for stream in {kind for kind, _ in messages}:
+        mine = [i for i, (kind, _) in enumerate(messages) if kind == stream]
+        times[mine] = np.sort(times[mine])
+    for i in np.argsort(times):
         kind, msg = messages[i]
         getattr(assembler, f"add_{kind}")(msg)
     assert (assembler.transitions, assembler.episodes, len(replay)) == (STEPS, 1, STEPS)

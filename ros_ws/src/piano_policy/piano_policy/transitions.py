@@ -4,7 +4,8 @@ Observation k joins KeyboardState k, the JointState of the same stamp and GoalWi
 policy node's own join, so the learner sees what the actor saw); action k is HandCommand k
 mapped back to canonical [-1, 1]; reward k is RewardTerms k. Episode e's transitions enter the
 replay in step order once the next observation (or the episode's END) is known; the final
-state after the last step closes the episode. Messages may come in any order. A recording that
+state after the last step closes the episode. The topics may interleave in any way, each in
+its own order (as DDS delivers a publisher's topic, and a bag records it). A recording that
 started late or was cut short still gives the transitions it holds whole (see `flush`);
 :func:`load_bag` feeds a recorded bag (no ROS needed).
 """
