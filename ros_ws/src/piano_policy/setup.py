@@ -26,6 +26,8 @@ setup(
             "learner_node = piano_policy.learner_node:main",
             "plot = piano_policy.plot:main",
             "policy_node = piano_policy.policy_node:main",
+            "report = piano_policy.report:main",
+            "sweep = piano_policy.sweep:main",
             "train = piano_policy.train:main",
         ],
     },

@@ -69,6 +69,8 @@ METRICS = (
     "q",
     "steps_per_second",
 )
+# What a bad configuration, checkpoint, bag or env raises (a one-line message, exit status 2).
+TRAIN_ERRORS = (BagError, ConfigError, CheckpointError, EnvSpecError, LayoutError, ReplayError)
 # Fields a resumed run may change; the others define the run and must stay.
 RESUME_MAY_CHANGE = frozenset(
     {
@@ -391,6 +393,29 @@ def parse_config(argv=None) -> tuple[TrainConfig, dict | None]:
         return config, None
     if not config.resume:
         raise ConfigError(f"{config.out} already holds a run; pass --resume or another --out")
+    payload, saved = _load_last(last)
+    merged = _parse_flags(argv, saved)
+    _check_same_run(saved, merged)
+    return merged, payload
+
+
+def resume_payload(config: TrainConfig) -> dict | None:
+    """The checkpoint from which the run of ``config`` goes on (its ``last.pt``), or None when
+    ``config.out`` holds none.
+
+    Raises:
+        ConfigError: ``config`` changes a field of the saved run outside RESUME_MAY_CHANGE.
+        CheckpointError: the checkpoint cannot be read.
+    """
+    last = Path(config.out) / "checkpoints" / "last.pt"
+    if not last.exists():
+        return None
+    payload, saved = _load_last(last)
+    _check_same_run(saved, config)
+    return payload
+
+
+def _load_last(last: Path) -> tuple[dict, TrainConfig]:
     payload = checkpoint.load(last)
     try:
         saved = from_dict(TrainConfig, payload["training"]["config"])
@@ -401,16 +426,18 @@ def parse_config(argv=None) -> tuple[TrainConfig, dict | None]:
             f"{last} was saved by another version of train and cannot be resumed ({error}); "
             "start a new run in another --out (its actor still loads as a policy)"
         ) from None
-    merged = _parse_flags(argv, saved)
-    saved_fields, merged_fields = _flat(to_dict(saved)), _flat(to_dict(merged))
+    return payload, saved
+
+
+def _check_same_run(saved: TrainConfig, config: TrainConfig) -> None:
+    saved_fields, fields = _flat(to_dict(saved)), _flat(to_dict(config))
     changed = [
         name
-        for name, value in merged_fields.items()
+        for name, value in fields.items()
         if name not in RESUME_MAY_CHANGE and value != saved_fields[name]
     ]
     if changed:
         raise ConfigError(f"--resume cannot change {', '.join(changed)} of the saved run")
-    return merged, payload
 
 
 def _parse_flags(argv, defaults: TrainConfig) -> TrainConfig:
@@ -433,33 +460,29 @@ def _flat(values: dict) -> dict:
     return flat
 
 
-def main(argv=None) -> int:
-    """Entry point of ``train``: parses flags, trains, returns the exit status."""
-    trainer = None
+def train(config: TrainConfig, payload: dict | None = None) -> None:
+    """Trains the run of ``config``: afresh, or on from ``payload`` (its loaded last.pt)."""
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    trainer = Trainer(config)
     try:
-        config, payload = parse_config(argv)
-        if config.threads:
-            torch.set_num_threads(config.threads)
-        trainer = Trainer(config)
         if payload is None:
             trainer.start()
         else:
             trainer.resume(payload)
         with SummaryWriter(str(trainer.out / "tensorboard"), purge_step=trainer.step or None) as w:
             trainer.run(w)
-    except (
-        BagError,
-        ConfigError,
-        CheckpointError,
-        EnvSpecError,
-        LayoutError,
-        ReplayError,
-    ) as error:
+    finally:
+        trainer.close()
+
+
+def main(argv=None) -> int:
+    """Entry point of ``train``: parses flags, trains, returns the exit status."""
+    try:
+        train(*parse_config(argv))
+    except TRAIN_ERRORS as error:
         print(f"train: error: {error}", file=sys.stderr)
         return 2
-    finally:
-        if trainer is not None:
-            trainer.close()
     return 0
 
 

@@ -54,7 +54,7 @@ def observations():
     return _observations
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def subprocess_env():
     """Environment for CLI subprocesses: the packages of this workspace importable."""
     import piano_eval
