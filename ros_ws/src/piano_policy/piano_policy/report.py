@@ -50,6 +50,7 @@ FINAL = (
 )
 IMPROVEMENT = ("key F1", "eval return", "mean eval return over evaluations")
 CONFIDENCE = 0.95
+FEW_SEEDS = 3  # below it, report.md says that the intervals say little
 
 
 class ReportError(ValueError):
@@ -287,6 +288,15 @@ def _write_markdown(sweep_dir: Path, configurations, final, probabilities, left_
             pair, score = key.split(" | ")
             x, y = pair.split(" > ")
             lines.append(f"| {x} | {y} | {score} | {p:.2f} [{low:.2f}, {high:.2f}] |")
+    few = [c.label for c in configurations if len(c.runs) < FEW_SEEDS]
+    if few:
+        lines += [
+            "",
+            f"Fewer than {FEW_SEEDS} seeds in {'; '.join(few)}: a bootstrap resamples only the "
+            "seeds there are, so an interval spans at most their range, and P(X > Y) collapses "
+            "to [0, 0] or [1, 1] whenever every run of one beats every run of the other. These "
+            "intervals say little.",
+        ]
     if left_out:
         lines += ["", "Trials left out: " + "; ".join(left_out) + "."]
     (sweep_dir / "report.md").write_text("\n".join(lines) + "\n")

@@ -409,7 +409,8 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     try:
         sweep = Sweep.load(args.file)
-        out = Path(args.out or Path("runs") / "sweeps" / Path(args.file).stem)
+        # absolute: the trials' workers need not share the runner's working directory
+        out = Path(args.out or Path("runs") / "sweeps" / Path(args.file).stem).absolute()
         runner = Runner(sweep, out, args.max_parallel)
         with locked(out):
             runner.prepare(args.resume)

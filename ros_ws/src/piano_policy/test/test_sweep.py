@@ -131,6 +131,7 @@ def test_the_report_intervals_are_rliables_on_the_trials_numbers(resumed_sweep):
     assert "| gamma=0.84 | 2 |" in text and "| gamma=0.99 | 2 |" in text
     assert "key F1 | key precision | key recall" in text
     assert "| gamma=0.84 | gamma=0.99 | eval return |" in text
+    assert "Fewer than 3 seeds in gamma=0.84; gamma=0.99" in text
     (key,) = [k for k in result["improvement"] if k.endswith("| eval return")]
     p, low, high = result["improvement"][key]
     assert 0 <= low <= p <= high <= 1
@@ -203,7 +204,7 @@ def test_fields_by_name_or_dotted_path_reach_the_nested_configs(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "name, trials", [("seed_fig3_6", 30), ("cpu_seed_question", 18), ("encoders", 12)]
+    "name, trials", [("seed_fig3_6", 30), ("cpu_seed_question", 18), ("encoders", 12), ("tiny", 4)]
 )
 def test_the_sweep_files_expand_to_valid_trials(tmp_path, name, trials):
     sweep = Sweep.load(SWEEPS / f"{name}.yaml")
