@@ -383,14 +383,25 @@ def locked(out: Path):
 
 def start_ray(address: str | None) -> None:
     """A local Ray (no dashboard) or the cluster at ``address``; Ray's logs stay in its temp
-    directory, the trials' output in their folders."""
+    directory, the trials' output in their folders.
+
+    Raises:
+        SweepError: the cluster at ``address`` cannot be reached.
+    """
     import ray
 
     options = {"log_to_driver": False, "logging_level": logging.WARNING}
     if address is None:
-        ray.init(include_dashboard=False, **options)
-    else:
+        # "local": a Ray of its own, even where a cluster started with `ray start` runs here
+        ray.init(address="local", include_dashboard=False, **options)
+        return
+    try:
         ray.init(address=address, **options)
+    except ConnectionError as error:  # e.g. no cluster there, or its token missing
+        raise SweepError(
+            f"cannot reach the Ray cluster at {address} ({str(error).splitlines()[-1]}); with "
+            "an explicit address and Ray's token authentication set RAY_AUTH_MODE=token"
+        ) from None
 
 
 def main(argv=None) -> int:
