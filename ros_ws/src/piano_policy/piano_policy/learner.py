@@ -253,6 +253,12 @@ class Learner:
         )
         return loaded
 
+    @property
+    def stored(self) -> int:
+        """Transitions its sources have stored since the start: the inserts that the rate
+        limiter counts (the replay keeps the latest ``replay_capacity`` of them)."""
+        return sum(source.assembler.transitions for source in self.sources)
+
     def describe_sources(self) -> str:
         """How many transitions the replay holds and from what, e.g. "161 from 1 bag(s)"."""
         kinds = [f"{sum(s.kind == k for s in self.sources)} {k}(s)" for k in ("bag", "graph")]
@@ -505,7 +511,7 @@ class LearnerWorker(threading.Thread):
         """Lets the limiter see the replay and the updates (after a store or an update)."""
         if self.limiter is None:
             return
-        change = self.limiter.observe(self.learner.updates, len(self.learner.replay))
+        change = self.limiter.observe(self.learner.updates, self.learner.stored)
         if change is not None and self.on_hold is not None:
             self.on_hold(change)
 
@@ -536,7 +542,7 @@ class LearnerWorker(threading.Thread):
                     learner.save_checkpoint()
                 self.log(f"{learner.updates} updates done")
                 return
-            stored = len(learner.replay)
+            stored = learner.stored
             if not learner.ready():
                 if time.monotonic() - said >= self.report_interval:
                     said = time.monotonic()

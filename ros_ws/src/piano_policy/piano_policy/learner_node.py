@@ -203,14 +203,15 @@ class LearnerNode(Node):
     def progress_line(self) -> str:
         """How far the updates are from the transitions stored, and each source's counters."""
         learner = self.learner
-        stored = len(learner.replay)
+        stored = learner.stored
         past = max(stored - learner.config.warmup, 0)
         rate = f"{learner.updates / past:.2f}" if past else "-"
         holding = self.worker.limiter is not None and self.worker.limiter.holding
         sources = "; ".join(source.counts() for source in learner.sources)
         return (
-            f"{learner.updates} updates for {stored} transitions ({past} past warmup: {rate} "
-            f"updates per transition{', graphs held' if holding else ''}); {sources}"
+            f"{learner.updates} updates for {stored} transitions ({len(learner.replay)} in the "
+            f"replay; {past} past warmup: {rate} updates per transition"
+            f"{', graphs held' if holding else ''}); {sources}"
         )
 
     def report(self):
@@ -220,7 +221,7 @@ class LearnerNode(Node):
         now, updates = time.monotonic(), learner.updates
         row = {
             "updates": updates,
-            "transitions": len(learner.replay),
+            "transitions": learner.stored,
             "published": sum(s.assembler.published for s in learner.sources),
             "dropped": sum(s.assembler.dropped for s in learner.sources),
             "updates_per_second": (updates - self.clock[1]) / (now - self.clock[0]),

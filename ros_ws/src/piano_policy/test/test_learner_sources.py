@@ -13,7 +13,13 @@ import torch
 from piano_eval.bag import DecodedMessages
 from piano_policy.droq import DroQConfig
 from piano_policy.layout import ObservationLayout
-from piano_policy.learner import Learner, LearnerConfig, RateLimiter, portable_generator_state
+from piano_policy.learner import (
+    Learner,
+    LearnerConfig,
+    LearnerWorker,
+    RateLimiter,
+    portable_generator_state,
+)
 from piano_policy.networks import NetworkConfig
 from piano_policy.train import TrainConfig, Trainer
 from piano_policy.transitions import stream_topics
@@ -57,7 +63,8 @@ def physics():
 
 def make_learner(tmp_path, physics, num_streams, **changes):
     layout = ObservationLayout.from_space(observation_space(10, physics.joints_per_hand))
-    config = LearnerConfig(out=str(tmp_path), device="cpu", replay_capacity=2000, **changes)
+    config = LearnerConfig(**{"out": str(tmp_path), "device": "cpu", "replay_capacity": 2000,
+                              **changes})  # fmt: skip
     return Learner(config, layout, 45, SMALL, DroQConfig(batch_size=16), num_streams)
 
 
@@ -125,6 +132,26 @@ def test_the_rate_limiter_holds_when_behind_and_releases_once_caught_up():
     assert limiter.observe(updates=6, stored=13) is False and not limiter.holding
     assert not limiter.ahead(updates=6, stored=13)
     assert limiter.ahead(updates=10, stored=13)  # an 11th update would be 5 ahead
+
+
+def test_the_limiter_counts_every_transition_stored_not_what_a_full_replay_keeps(
+    recordings, physics, tmp_path
+):
+    _, bags, steps = recordings
+    learner = make_learner(tmp_path, physics, 2, warmup=0, replay_capacity=steps)
+    for bag in bags:  # each stream keeps the latest half of its bag
+        learner.load_bag(learner.add_source(str(bag), "bag", physics.joint_names,
+                                            physics.ctrl_range))  # fmt: skip
+    assert learner.stored == 2 * steps > len(learner.replay)
+    holds = []
+    limiter = RateLimiter(samples_per_insert=1, warmup=0, tolerance=4)
+    worker = LearnerWorker(learner, log=print, live=True, limiter=limiter, on_hold=holds.append)
+    learner.updates = len(learner.replay)  # caught up with what the replay holds, not the inserts
+    worker.observe()
+    assert holds == [True]
+    learner.updates = 2 * steps
+    worker.observe()
+    assert holds == [True, False]
 
 
 def test_a_generator_state_of_another_device_is_mapped_not_refused():
