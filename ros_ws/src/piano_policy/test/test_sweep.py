@@ -63,7 +63,12 @@ def resumed_sweep(tmp_path_factory, subprocess_env):
     Returns (sweep dir, the finished trial's files at the kill, the killed trial, outputs)."""
     root = tmp_path_factory.mktemp("sweep")
     env = subprocess_env
-    file = write_sweep(root / "tiny.yaml", {"gamma": [0.84, 0.99], "seed": [0, 1]}, steps=200)
+    # checkpoints from step 55 and 345 steps after: a kill lands mid-trial however slow Ray's
+    # shutdown on a loaded machine
+    axes = {"gamma": [0.84, 0.99], "seed": [0, 1]}
+    file = write_sweep(
+        root / "tiny.yaml", axes, steps=400, eval_interval=200, checkpoint_interval=5
+    )
     out = root / "out"
     runner = sweep_cli(env, file, "--out", out, "--max-parallel", "1")
     first, second = out / "trials" / "gamma-0.84_seed-0", out / "trials" / "gamma-0.84_seed-1"
@@ -92,7 +97,7 @@ def test_a_killed_sweep_resumes_only_its_missing_trials(resumed_sweep):
     assert "train: resumed from step" in (killed / "trial.log").read_text()
     for trial in trials:
         with open(out / "trials" / trial / "metrics.csv", newline="") as file:
-            assert [int(r["step"]) for r in csv.DictReader(file)] == [100, 200]
+            assert [int(r["step"]) for r in csv.DictReader(file)] == [200, 400]
     # the progress lines
     assert "sweep tiny: 1/4 done, 1 running, 0 failed, 2 pending" in killed_output
     assert "sweep tiny: 1/4 done, 0 running, 0 failed, 3 pending" in resumed_output
@@ -105,15 +110,15 @@ def test_the_report_intervals_are_rliables_on_the_trials_numbers(resumed_sweep):
 
     out = resumed_sweep[0]
     result = report(out, reps=300, seed=1)
-    # the trials' own critic losses at step 200, read back from their metrics.csv
+    # the trials' own critic losses at step 400, read back from their metrics.csv
     losses = []
     for seed in (0, 1):
         with open(out / "trials" / f"gamma-0.99_seed-{seed}" / "metrics.csv", newline="") as f:
             losses.append(
-                next(float(r["critic_loss"]) for r in csv.DictReader(f) if r["step"] == "200")
+                next(float(r["critic_loss"]) for r in csv.DictReader(f) if r["step"] == "400")
             )
     steps, estimate = result["curves"]["critic_loss"]["gamma=0.99"]
-    column = list(steps).index(200)
+    column = list(steps).index(400)
     np.random.seed(7)  # rliable's bootstrap draws from numpy's global generator
     point, interval = library.get_interval_estimates(
         {"x": np.array(losses)[:, None]},
