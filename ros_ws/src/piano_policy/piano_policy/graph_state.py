@@ -50,18 +50,22 @@ class ObservationJoiner:
         joint_names: the order of joint positions the observation wants (right hand, then left).
         with_action_reward: the observation includes the previous command and reward.
         action_dim: the size of a command, for the zero "previous command" of step 0.
+        kept_parts: steps (and stamps) whose parts wait for the rest; older ones are forgotten.
+            A lockstep player needs few; a listener outside the loop, whose topics may arrive
+            far apart, needs as many as its subscriptions queue.
     """
 
-    def __init__(self, joint_names, with_action_reward=False, action_dim=45):
+    def __init__(self, joint_names, with_action_reward=False, action_dim=45,
+                 kept_parts=KEPT_PARTS):  # fmt: skip
         self.joint_names = tuple(joint_names)
         self.with_action_reward = with_action_reward
         self.action_dim = action_dim
         self._joint_index = None
         # parts of steps that never complete (the sim stopped, a state published again after
         # its answer) are forgotten after these many newer ones
-        self._steps = RecentArrivals(KEPT_PARTS)
-        self._stamps = RecentArrivals(KEPT_PARTS)
-        self._rewards = RecentArrivals(KEPT_PARTS)
+        self._steps = RecentArrivals(kept_parts)
+        self._stamps = RecentArrivals(kept_parts)
+        self._rewards = RecentArrivals(kept_parts)
         self.last_command = {}  # episode -> the command of its last answered step
 
     def add_keyboard(self, msg):

@@ -40,7 +40,7 @@ from piano_policy.droq import DroQConfig
 from piano_policy.layout import ObservationLayout
 from piano_policy.learner import Learner, LearnerConfig, LearnerWorker, RateLimiter
 from piano_policy.networks import NetworkConfig
-from piano_policy.transitions import STREAMS
+from piano_policy.transitions import KEPT_STEPS, STREAMS
 from piano_sim.hands import joint_names
 from piano_sim.observation import observation_space
 from piano_sim.physics import ctrl_range
@@ -62,7 +62,7 @@ HOLD_QOS = ros_graph.EPISODE_QOS
 # delivers them from its publisher's history.
 LIVE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=5000,
+    depth=KEPT_STEPS,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )

@@ -23,6 +23,9 @@ from piano_policy.replay import ReplayBuffer
 from piano_sim.actions import actuator_to_canonical
 from piano_sim.observation import flatten_observation
 
+# Steps whose parts the assembler's join keeps waiting: as many as the learner's subscriptions
+# queue (its topics may arrive thousands of messages apart when its executor is behind).
+KEPT_STEPS = 5000
 PARTS = ("observation", "command", "reward")  # of a step, as the assembler joins them
 # the graph's stream -> (message type, the assembler's method that takes it)
 STREAMS = {
@@ -55,7 +58,9 @@ class TransitionAssembler:
         self.replay = replay
         self.stream = stream
         self.ctrl_range = np.asarray(ctrl_range)
-        self.joiner = ObservationJoiner(joint_names, action_dim=len(self.ctrl_range))
+        self.joiner = ObservationJoiner(
+            joint_names, action_dim=len(self.ctrl_range), kept_parts=KEPT_STEPS
+        )
         self.observations = {}
         self.actions = {}
         self.rewards = {}

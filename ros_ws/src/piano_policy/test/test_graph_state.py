@@ -237,3 +237,26 @@ def test_steps_without_a_command_cut_the_stream_and_keep_the_steps_around_them()
     for row, (episode, step) in enumerate(kept):
         assert np.array_equal(transitions.obs[row], expected[(episode, step)]), (episode, step)
         assert np.array_equal(transitions.next_obs[row], expected[(episode, step + 1)])
+
+
+def test_the_assembler_joins_states_whose_joints_come_far_behind_their_keyboard_states():
+    from piano_policy.layout import ObservationLayout
+    from piano_policy.replay import ReplayBuffer
+    from piano_policy.transitions import TransitionAssembler
+    from piano_sim.observation import observation_space
+
+    steps = 60
+    messages, expected, physics = two_episodes_of_messages(steps, 2)
+    # a backlogged learner: the joint states arrive 100 steps' messages late (a lockstep
+    # player's join forgets parts 64 steps old)
+    messages = delayed(messages, "joint_state", by=500)
+    layout = ObservationLayout.from_space(observation_space(10, physics.joints_per_hand))
+    replay = ReplayBuffer(layout, 45, capacity=200)
+    assembler = TransitionAssembler(replay, physics.joint_names, physics.ctrl_range)
+    for kind, msg in messages:
+        getattr(assembler, f"add_{kind}")(msg)
+    assert (assembler.transitions, assembler.dropped, len(replay)) == (2 * steps, 0, 2 * steps)
+    transitions = replay.transitions()
+    pairs = [(e, s) for e in range(2) for s in range(steps)]
+    for row, (episode, step) in enumerate(pairs):
+        assert np.array_equal(transitions.obs[row], expected[(episode, step)]), (episode, step)
