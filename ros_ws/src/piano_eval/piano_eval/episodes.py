@@ -14,6 +14,11 @@ import numpy as np
 
 from piano_eval.metrics import is_applicable, precision_recall_f1
 
+# The names of an episode's scores, in the order tables and CSV files list them.
+SCORE_NAMES = tuple(
+    f"{part}_{name}" for part in ("key", "sustain") for name in ("precision", "recall", "f1")
+)
+
 
 class Player(Protocol):
     """Plays an episode one control step at a time."""
@@ -60,11 +65,8 @@ class Episode:
 
     def scores(self) -> dict[str, float | None]:
         """The six scores by name: key_precision, ..., sustain_f1 (None: not applicable)."""
-        named = {}
-        for part, values in (("key", self.key_scores), ("sustain", self.sustain_scores)):
-            for name, value in zip(("precision", "recall", "f1"), values or (None,) * 3):
-                named[f"{part}_{name}"] = value
-        return named
+        values = (*self.key_scores, *(self.sustain_scores or (None,) * 3))
+        return dict(zip(SCORE_NAMES, values))
 
 
 def play_episode(env, player: Player, seed: int | None = None) -> Episode:

@@ -53,6 +53,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from piano_eval.episodes import SCORE_NAMES
 from piano_policy import checkpoint
 from piano_policy.config import ConfigError, from_dict, to_dict
 from piano_policy.envs import PIANO, EnvSpecError, make_env, parse_options
@@ -71,12 +72,7 @@ METRICS = (
     "new_labels",
     "beta",
     "loss",
-    "key_precision",
-    "key_recall",
-    "key_f1",
-    "sustain_precision",
-    "sustain_recall",
-    "sustain_f1",
+    *SCORE_NAMES,
     "collect_s",
     "train_s",
     "eval_s",

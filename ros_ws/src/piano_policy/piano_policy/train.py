@@ -31,6 +31,7 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 from piano_eval.bag import BagError
+from piano_eval.episodes import SCORE_NAMES
 from piano_eval.metrics import is_applicable, precision_recall_f1
 from piano_policy import checkpoint
 from piano_policy.checkpoint import CheckpointError
@@ -56,12 +57,7 @@ METRICS = (
     "step",
     "train_episode_return",
     "eval_episode_return",
-    "key_precision",
-    "key_recall",
-    "key_f1",
-    "sustain_precision",
-    "sustain_recall",
-    "sustain_f1",
+    *SCORE_NAMES,
     "critic_loss",
     "actor_loss",
     "temperature",
