@@ -21,6 +21,7 @@ import json
 import platform
 import sys
 import time
+import types
 from collections.abc import Callable
 
 import numpy as np
@@ -29,7 +30,12 @@ from torch import nn
 
 from piano_policy.droq import Batch, DroQ, DroQConfig
 from piano_policy.layout import ObservationLayout
-from piano_policy.networks import ACTIVATIONS, NetworkConfig, ObservationEncoder
+from piano_policy.networks import (
+    ACTIVATIONS,
+    NetworkConfig,
+    ObservationEncoder,
+    RecurrentEncoder,
+)
 from piano_policy.policy import Policy
 from piano_policy.replay import ReplayBuffer
 
@@ -48,12 +54,27 @@ BATCH = 256
 SLICE_SECONDS = 0.5
 
 
+def torch_rnn_loop(self, frames: torch.Tensor) -> torch.Tensor:
+    """RecurrentEncoder.forward as the reference had it: torch's own RNN/GRU/LSTM module."""
+    _, hidden = self.rnn(frames)
+    return (hidden[0] if isinstance(hidden, tuple) else hidden)[-1]
+
+
+def with_torch_rnn_loop(module: nn.Module) -> nn.Module:
+    """``module`` with its recurrent encoders running torch's own module (the package's run
+    the Elman RNN of a batch through its in-place recurrence)."""
+    for child in module.modules():
+        if isinstance(child, RecurrentEncoder):
+            child.forward = types.MethodType(torch_rnn_loop, child)
+    return module
+
+
 class ReferenceCritic(nn.Module):
     """One critic as its own module: encoder, Linear → Dropout → LayerNorm → activation, head."""
 
     def __init__(self, layout: ObservationLayout, config: NetworkConfig, action_dim: int):
         super().__init__()
-        self.encoder = ObservationEncoder(layout, config)
+        self.encoder = with_torch_rnn_loop(ObservationEncoder(layout, config))
         self.linears, self.norms = nn.ModuleList(), nn.ModuleList()
         width = self.encoder.out_size + action_dim
         for size in config.hidden_dims:
@@ -84,7 +105,7 @@ class ReferenceDroQ:
 
     def __init__(self, agent: DroQ, network: NetworkConfig, layout: ObservationLayout):
         self.config = agent.config
-        self.actor = copy.deepcopy(agent.actor)
+        self.actor = with_torch_rnn_loop(copy.deepcopy(agent.actor))
         self.critics = nn.ModuleList(
             member_critic(agent.critics, index, layout, network)
             for index in range(agent.critics.num_critics)

@@ -86,10 +86,24 @@ class RecurrentEncoder(nn.Module):
         self.out_size = hidden_size
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        if isinstance(self.rnn, nn.RNN) and frames.shape[0] > 1:
+            return self.elman(frames)
         _, hidden = self.rnn(frames)
         if isinstance(hidden, tuple):  # LSTM: (h, c)
             hidden = hidden[0]
         return hidden[-1]
+
+    def elman(self, frames: torch.Tensor) -> torch.Tensor:
+        """The Elman RNN's final state through :class:`_ElmanRecurrence` on the module's own
+        weights: the same numbers as ``self.rnn``, faster for a batch (for one observation
+        torch's own loop has less overhead)."""
+        rnn = self.rnn
+        return _ElmanRecurrence.apply(
+            frames.transpose(0, 1),
+            rnn.weight_ih_l0.T.unsqueeze(0),
+            (rnn.bias_ih_l0 + rnn.bias_hh_l0).view(1, 1, -1),
+            rnn.weight_hh_l0.T.unsqueeze(0),
+        )[0]
 
 
 class AttentionEncoder(nn.Module):
@@ -235,7 +249,7 @@ def dropout_mask(
         dropped.append(positions)
         last = int(positions[-1])
     mask = torch.full((size,), 1.0 / (1.0 - rate), dtype=like.dtype)
-    positions = torch.cat(dropped)
+    positions = dropped[0] if len(dropped) == 1 else torch.cat(dropped)
     mask[positions[positions < size]] = 0.0
     return mask.view(like.shape)
 
@@ -256,43 +270,54 @@ class StackedLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
+def _tanh_(pre: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """tanh(pre) into ``out`` as 2·sigmoid(2·pre) − 1 (``pre`` is overwritten): the same
+    function to float rounding, and on the CPU about twice as fast as torch.tanh."""
+    torch.sigmoid(pre.mul_(2.0), out=out)
+    return out.mul_(2.0).sub_(1.0)
+
+
 class _ElmanRecurrence(torch.autograd.Function):
     """The final h_T of h_t = tanh(x_t·W_x + b + h_{t-1}·W_h), h_0 = 0, for all members at once.
 
-    Forward and backward write each step's state in place, where autograd would allocate and
-    copy several tensors per step; the first step skips h_0·W_h (0).
+    The input projections of all frames are one product before the recurrence, and the weight
+    gradients one product each after it; only h_{t-1}·W_h (forward) and its gradient
+    (backward) run step by step. Each step's state is written in place, where autograd would
+    allocate and copy several tensors per step; the first step skips h_0·W_h (0).
     """
 
     @staticmethod
     def forward(ctx, frames, input_weight, bias, hidden_weight):
         """frames (T, B, F) that every member reads; weights (members, in, H); bias
         (members, 1, H). Returns h_T (members, B, H)."""
-        members, steps = input_weight.shape[0], frames.shape[0]
-        hidden = frames.new_empty(steps, members, frames.shape[1], hidden_weight.shape[-1])
+        members, (steps, batch, _) = input_weight.shape[0], frames.shape
+        flat = frames.reshape(steps * batch, -1)
+        pre = torch.baddbmm(bias, flat.expand(members, *flat.shape), input_weight)
+        pre = pre.view(members, steps, batch, -1)
+        hidden = torch.empty_like(pre)
         for step in range(steps):
-            x = frames[step].expand(members, *frames.shape[1:])
-            pre = torch.baddbmm(bias, x, input_weight)
             if step:
-                pre.baddbmm_(hidden[step - 1], hidden_weight)
-            torch.tanh(pre, out=hidden[step])
-        ctx.save_for_backward(frames, input_weight, hidden_weight, hidden)
-        return hidden[-1]
+                pre[:, step].baddbmm_(hidden[:, step - 1], hidden_weight)
+            _tanh_(pre[:, step], out=hidden[:, step])
+        ctx.save_for_backward(flat, input_weight, hidden_weight, hidden)
+        return hidden[:, -1]
 
     @staticmethod
     def backward(ctx, grad_last):
-        frames, input_weight, hidden_weight, hidden = ctx.saved_tensors
-        members = input_weight.shape[0]
-        grad_input, grad_hidden = torch.zeros_like(input_weight), torch.zeros_like(hidden_weight)
-        grad_bias = grad_last.new_zeros(members, 1, hidden.shape[-1])
+        flat, input_weight, hidden_weight, hidden = ctx.saved_tensors
+        members, steps, batch, size = hidden.shape
+        grads = torch.empty_like(hidden)  # dL/d(pre-activation) of every step
         carried = grad_last
-        for step in reversed(range(frames.shape[0])):
-            grad = carried * (1.0 - hidden[step].square())
-            grad_bias += grad.sum(dim=1, keepdim=True)
-            x = frames[step].expand(members, *frames.shape[1:])
-            grad_input.baddbmm_(x.transpose(1, 2), grad)
+        for step in reversed(range(steps)):
+            state = hidden[:, step]
+            torch.addcmul(carried, carried, state.square(), value=-1.0, out=grads[:, step])
             if step:
-                grad_hidden.baddbmm_(hidden[step - 1].transpose(1, 2), grad)
-                carried = torch.bmm(grad, hidden_weight.transpose(1, 2))
+                carried = torch.bmm(grads[:, step], hidden_weight.transpose(1, 2))
+        grad_bias = grads.sum(dim=(1, 2)).unsqueeze(1)
+        grads_flat = grads.view(members, steps * batch, size)
+        grad_input = torch.bmm(flat.T.expand(members, *flat.T.shape), grads_flat)
+        previous = hidden[:, :-1].reshape(members, (steps - 1) * batch, size)
+        grad_hidden = torch.bmm(previous.transpose(1, 2), grads[:, 1:].reshape_as(previous))
         return None, grad_input, grad_bias, grad_hidden
 
 

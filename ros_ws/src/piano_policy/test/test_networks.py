@@ -8,6 +8,7 @@ from piano_policy.config import ConfigError
 from piano_policy.layout import LayoutError, ObservationLayout
 from piano_policy.networks import (
     NetworkConfig,
+    RecurrentEncoder,
     RecurrentEnsemble,
     StackedLinear,
     build_actor,
@@ -187,3 +188,20 @@ def test_dropout_masks_drop_each_element_independently_at_the_rate_and_rescale_t
     small = torch.stack([dropout_mask(torch.zeros(256, 256), 0.01, generator) for _ in range(20)])
     assert (small == 0).double().mean().item() == pytest.approx(0.01, rel=0.05)
     assert small.mean().item() == pytest.approx(1.0, abs=0.002)
+
+
+def test_the_actor_s_elman_encoder_on_a_batch_is_torch_s_rnn_in_value_and_gradient():
+    torch.manual_seed(0)
+    encoder = RecurrentEncoder("rnn", 7, 5).double()
+    frames = torch.randn(4, 3, 7, dtype=torch.float64)
+    weights = torch.randn(4, 5, dtype=torch.float64)
+    (encoder(frames) * weights).sum().backward()
+    ours = [parameter.grad.clone() for parameter in encoder.parameters()]
+    encoder.zero_grad()
+    _, hidden = encoder.rnn(frames)  # torch's own loop
+    (hidden[-1] * weights).sum().backward()
+    with torch.no_grad():
+        assert torch.allclose(encoder(frames), hidden[-1], atol=1e-12)
+        assert torch.allclose(encoder(frames[:1]), hidden[-1][:1], atol=1e-12)  # torch's path
+    for mine, theirs in zip(ours, (parameter.grad for parameter in encoder.parameters())):
+        assert torch.allclose(mine, theirs, atol=1e-10)
