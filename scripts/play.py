@@ -1,8 +1,10 @@
 """One performance of a piece through the ROS graph, recorded, scored and reported.
 
 Starts the graph of piano_graph's performance.launch.yaml (the recorder, the evaluator, the
-score, the player: the IK expert, or a policy network with --checkpoint or --policy network,
-and the sim in lockstep for one episode), the recorder first; stops it cleanly once the
+score, the player and the sim in lockstep for one episode), the recorder first. The player is a
+trained network by default: --checkpoint C, else the piece's own shipped player, else the
+shipped generalist (``piano_policy.shipped``), else, where none ships, the IK expert, which
+says so; --policy expert plays the expert. It stops it cleanly once the
 evaluator has written its report; then evaluates the bag offline for the plots and the WAV.
 A node that is not built stops it before anything starts: no other player stands in.
 `--replay BAG` plays a recording into a fresh evaluator instead. Run it through ./scripts/play,
@@ -34,15 +36,30 @@ def ros_args(params):
     return args
 
 
+def choose_checkpoint(args) -> str | None:
+    """The checkpoint the network plays ("" for a fresh one), or None for the expert."""
+    if args.policy == "expert" or args.search:  # the search is the expert's
+        return None
+    if args.checkpoint:
+        return "" if args.checkpoint == "fresh" else args.checkpoint
+    from piano_policy import shipped
+
+    found = shipped.player_for(args.piece)
+    if found is None:
+        print(f"[play] no trained network ships for '{args.piece}': the expert plays")
+    return None if found is None else str(found)
+
+
 def perform(args, out):
     """Run the graph of the performance launch file for one episode; returns the bag's and
     the live report's paths."""
     from piano_graph.performance import perform
 
+    checkpoint = choose_checkpoint(args)
     arguments = {
         "piece": args.piece,
-        "player": "network" if args.checkpoint or args.policy == "network" else "expert",
-        "checkpoint": args.checkpoint or "",
+        "player": "expert" if checkpoint is None else "network",
+        "checkpoint": checkpoint or "",
         "seed": str(args.seed),
         "search": str(args.search).lower(),
     }
@@ -78,10 +95,13 @@ def replay(args, out):
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="play", description=__doc__.splitlines()[0])
     parser.add_argument("--piece", default="fur_elise", help="repertoire name or MIDI path")
-    parser.add_argument("--checkpoint", help="a policy checkpoint (.pt) to play")
     parser.add_argument(
-        "--policy", choices=["expert", "network"],
-        help="who plays without a checkpoint: the IK expert (default) or a fresh network",
+        "--checkpoint", help="the policy checkpoint (.pt) to play; 'fresh': an untrained network"
+    )
+    parser.add_argument(
+        "--policy", choices=["network", "expert"], default="network",
+        help="who plays: a trained network (default: --checkpoint, else the piece's shipped "
+        "player or the generalist, else the expert) or the IK expert",
     )  # fmt: skip
     parser.add_argument(
         "--search", action="store_true",
@@ -118,11 +138,11 @@ def main(argv=None):
         f"sustain F1 {score_text(summary['sustain_f1'])}, {summary['steps']} steps, "
         f"{summary['wrong_notes']} wrong / {summary['missed_notes']} missed notes"
     )
-    expert_log = out / "expert_node.log"
-    if expert_log.exists():  # what the expert planned, with the notes it had to skip
-        lines = expert_log.read_text().splitlines()
-        for line in [line for line in lines if "expert planned" in line][:1]:
-            print(f"[play] player: {line[line.index('expert planned') :]}")
+    for log, mark in (("expert_node", "expert planned"), ("policy_node", "playing")):
+        path = out / f"{log}.log"  # who played: the expert's plan, or the network's checkpoint
+        lines = path.read_text().splitlines() if path.exists() else []
+        for line in [line for line in lines if mark in line][:1]:
+            print(f"[play] player: {log}: {line[line.index(mark) :]}")
     print(f"[play] bag:    {bag}\n[play] report: {report}")
     if not args.replay:
         evaluation = out / "evaluation"

@@ -19,7 +19,9 @@ def test_play_records_scores_and_replays_a_performance(graph, tmp_path, twinkle_
     assert report["steps"] == steps and report["piece"] == "opening"
     assert report["key_f1"] > 0.5, report  # the expert plays most of the notes
     assert f"key F1 {report['key_f1']:.3f}" in result.stdout
-    assert "[play] player: expert planned 'opening'" in result.stdout  # with what it skipped
+    # no trained network ships for this piece: the expert plays and says what it skipped
+    assert "no trained network ships for" in result.stdout
+    assert "[play] player: expert_node: expert planned 'opening'" in result.stdout
     [bag] = [p for p in out.iterdir() if (p / "metadata.yaml").exists()]
     assert list(bag.glob("*.mcap"))
     metadata = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
@@ -41,6 +43,35 @@ def test_play_records_scores_and_replays_a_performance(graph, tmp_path, twinkle_
     replay_report = json.loads((again / "report.json").read_text())
     for key in ("steps", "key_precision", "key_recall", "key_f1", "sustain_f1"):
         assert replay_report[key] == report[key], key
+
+
+def test_a_fresh_residual_checkpoint_plays_the_expert_s_performance(
+    graph, tmp_path, twinkle_opening
+):
+    from piano_policy.envs import PIANO, make_env
+    from piano_policy.networks import NetworkConfig
+    from piano_policy.policy import Policy
+    from piano_policy.residual import Residual, zero_correction
+
+    piece = str(twinkle_opening[0])
+    policy = Policy.fresh(make_env(PIANO, piece, {}, 0).layout, NetworkConfig(), seed=0)
+    zero_correction(policy.actor)  # it has learned nothing yet: the expert's commands
+    policy.residual = Residual(0.1)
+    policy.save(tmp_path / "residual.pt")
+    reports, outputs = {}, {}
+    for name, args in (("expert", ["--policy", "expert"]),
+                       ("residual", ["--checkpoint", tmp_path / "residual.pt"])):  # fmt: skip
+        out = tmp_path / name
+        result = graph.run("./scripts/play", "--piece", piece, "--out", out, "--no-audio", *args,
+                           timeout=300)  # fmt: skip
+        assert result.returncode == 0, result.stdout + result.stderr
+        reports[name], outputs[name] = json.loads((out / "report.json").read_text()), result.stdout
+    assert "player: policy_node: playing" in outputs["residual"]
+    described = f"(residual, scale 0.1, correcting the expert's plan of '{piece}')"
+    assert described in outputs["residual"]
+    assert reports["expert"]["key_f1"] > 0.5
+    for key in ("key_precision", "key_recall", "key_f1", "wrong_notes", "missed_notes"):
+        assert reports["residual"][key] == reports["expert"][key], key
 
 
 def test_play_names_a_bad_piece(graph, tmp_path):

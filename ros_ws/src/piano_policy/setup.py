@@ -28,6 +28,7 @@ setup(
             "plot = piano_policy.plot:main",
             "policy_node = piano_policy.policy_node:main",
             "report = piano_policy.report:main",
+            "shipped = piano_policy.shipped:main",
             "sweep = piano_policy.sweep:main",
             "train = piano_policy.train:main",
         ],

@@ -87,6 +87,8 @@ launch:
         param:
         - {name: checkpoint, value: $(var checkpoint)}
         - {name: seed, value: $(var seed)}
+        # the piece a residual checkpoint's expert plans (the score node's)
+        - {name: score.piece, value: $(var piece)}
     - node:
         pkg: piano_sim
         exec: sim_node

@@ -56,16 +56,18 @@ EPISODE_QOS = QoSProfile(
 )
 
 
-def declare_config(node, config, prefix: str = ""):
-    """Declare one ROS parameter per field of a config dataclass, each name after ``prefix``
-    (e.g. "search."); return the config they give. A tuple field takes an array (an empty
-    default: a string array) and gets a tuple."""
+def declare_config(node, config, prefix: str = "", only=None):
+    """Declare one ROS parameter per field of a config dataclass (``only``: those named), each
+    name after ``prefix`` (e.g. "search."); return the config they give. A tuple field takes an
+    array (an empty default: a string array) and gets a tuple."""
     import dataclasses
 
     from rclpy.parameter import Parameter
 
     values = {}
     for field in dataclasses.fields(config):
+        if only is not None and field.name not in only:
+            continue
         default = getattr(config, field.name)
         # declared by type: an empty list default would make it a byte array
         declared = Parameter.Type.STRING_ARRAY if default == () else default

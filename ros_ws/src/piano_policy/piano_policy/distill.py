@@ -60,6 +60,7 @@ from piano_policy.envs import PIANO, EnvSpecError, make_env, parse_options
 from piano_policy.layout import GOAL, ObservationLayout
 from piano_policy.networks import Actor, NetworkConfig
 from piano_policy.policy import Policy
+from piano_policy.residual import episode_trajectory, search_offsets, to_canonical
 
 JOINT_PARTS = ("lh_shadow_hand/joints_pos", "rh_shadow_hand/joints_pos")
 MIN_JOINT_STD = 0.01  # rad or m: a joint the teacher hardly moves is not blown up
@@ -151,22 +152,11 @@ class Teacher:
 
     def __init__(self, env, piece: str, kind: str):
         from piano_expert.expert import Expert
-        from piano_sim.env import load_trajectory
-        from piano_sim.goal import prepend_silence
 
-        task_config = env.task.config
-        trajectory = load_trajectory(piece, task_config.control_timestep)
-        silence = round(task_config.initial_buffer_time / task_config.control_timestep)
-        trajectory = prepend_silence(trajectory, silence)  # the piece as the episode plays it
         self.env = env
-        self.expert = Expert(trajectory, env.physics)
+        self.expert = Expert(episode_trajectory(piece, env.task.config), env.physics)
         if kind == "search":
-            from piano_eval.episodes import play_episode
-            from piano_expert.forearm_search import ForearmSearch
-
-            search = ForearmSearch(Expert(trajectory, env.physics), env.physics)
-            play_episode(env, search, seed=0)
-            self.expert.shift_forearms(search.offsets)
+            self.expert.shift_forearms(search_offsets(env, piece))
 
     @property
     def skipped_notes(self) -> int:
@@ -176,13 +166,6 @@ class Teacher:
     def command(self, step: int) -> np.ndarray:
         """The actuator command (A,) for the env's current state at ``step``."""
         return self.expert.act(step, self.env.physics.joint_positions)
-
-
-def to_canonical(command: np.ndarray, ctrl_range: np.ndarray) -> np.ndarray:
-    """An actuator command as a canonical action, clipped to [-1, 1]."""
-    from piano_sim.actions import actuator_to_canonical
-
-    return np.clip(actuator_to_canonical(command, ctrl_range), -1.0, 1.0)
 
 
 def record_episode(

@@ -25,7 +25,9 @@ pairs it with a critic step on the same batch, so the critics know the demonstra
 when RL starts. During RL, ``bc_weight`` keeps the actor near the demonstrated actions: the
 actor loss gains bc_weight · mean|Q| · (the same squared error on the batch's demonstration
 rows), TD3+BC's regulariser with its normalisation by the values' scale (TD3+BC's λ = 2.5 is
-bc_weight 0.4), so the pull neither vanishes nor dominates as the values grow.
+bc_weight 0.4), so the pull neither vanishes nor dominates as the values grow. A residual
+player's actions are corrections of the expert, whose own command is the correction 0:
+``anchor_weight`` is the same pull towards 0 on every row.
 
 All randomness of an update (actions and dropout masks) comes from the agent's own generator,
 so two agents with the same seed and batches make identical updates.
@@ -83,6 +85,9 @@ class DroQConfig:
     bc_weight: float = 0.0
     """behaviour cloning in the actor loss on a batch's demonstration rows, times mean |Q|
     (0: plain DroQ; 0.4 is TD3+BC's)"""
+    anchor_weight: float = 0.0
+    """a pull of the deterministic action towards 0 on every row, times mean |Q|: for a
+    residual player, behaviour cloning of the expert it corrects (0: none)"""
     compile: bool = False
     """run the critic and actor losses through torch.compile (the first update compiles for
     seconds to minutes; the same numbers as eager to float rounding)"""
@@ -96,8 +101,8 @@ class DroQConfig:
             raise ConfigError("batch_size, num_critics and utd_ratio must be >= 1")
         if min(self.actor_lr, self.critic_lr, self.temperature_lr, self.initial_temperature) <= 0:
             raise ConfigError("learning rates and the initial temperature must be positive")
-        if self.bc_weight < 0:
-            raise ConfigError(f"bc_weight must be >= 0, got {self.bc_weight}")
+        if min(self.bc_weight, self.anchor_weight) < 0:
+            raise ConfigError("bc_weight and anchor_weight must be >= 0")
 
 
 @dataclass
@@ -301,6 +306,9 @@ class DroQ:
             scale = self.config.bc_weight * q.detach().abs().mean()
             demonstration = batch.action[:demonstrated]
             loss = loss + scale * imitation_error(mode[:demonstrated], demonstration)
+        if self.config.anchor_weight:
+            scale = self.config.anchor_weight * q.detach().abs().mean()
+            loss = loss + scale * mode.square().mean()
         return loss, log_prob
 
     def update_actor(

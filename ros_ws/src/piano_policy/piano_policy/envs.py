@@ -122,11 +122,14 @@ class CanonicalEnv(gymnasium.Wrapper):
         )
 
 
-def make_env(spec: str, piece: str, options: dict, seed: int, index: int = 0) -> CanonicalEnv:
-    """The wrapped environment named by ``spec`` (``piano`` or ``gymnasium:ID``).
+def make_env(
+    spec: str, piece: str, options: dict, seed: int, index: int = 0, residual=None
+) -> CanonicalEnv:
+    """The wrapped environment named by ``spec`` (``piano`` or ``gymnasium:ID``); with a
+    ``piano_policy.residual.Residual``, the piano env whose actions correct the expert's.
 
     Raises:
-        EnvSpecError: unknown spec, piece or option.
+        EnvSpecError: unknown spec, piece or option, or a residual of another env.
     """
     if spec == PIANO:
         from piano_score.notes import ScoreError
@@ -144,7 +147,13 @@ def make_env(spec: str, piece: str, options: dict, seed: int, index: int = 0) ->
             raise EnvSpecError(f"cannot make {spec!r}: {error}") from None
     else:
         raise EnvSpecError(f"unknown env {spec!r}: use '{PIANO}' or '{GYMNASIUM_PREFIX}ID'")
-    return CanonicalEnv(env, index)
+    if residual is None:
+        return CanonicalEnv(env, index)
+    if spec != PIANO:
+        raise EnvSpecError(f"a residual player corrects the piano expert, not a {spec!r} env")
+    from piano_policy.residual import ResidualEnv
+
+    return ResidualEnv(env, piece, residual, index)
 
 
 class EnvBatch:
@@ -153,13 +162,16 @@ class EnvBatch:
     Episodes are reset explicitly (autoreset disabled), each with its own seed.
 
     Args:
-        spec, piece, options, seed: as :func:`make_env`; env i gets seed + i.
+        spec, piece, options, seed, residual: as :func:`make_env`; env i gets seed + i.
         num_envs: N.
     """
 
-    def __init__(self, spec: str, piece: str, options: dict, seed: int, num_envs: int):
+    def __init__(
+        self, spec: str, piece: str, options: dict, seed: int, num_envs: int, residual=None
+    ):
         factories = [
-            functools.partial(make_env, spec, piece, options, seed + i, i) for i in range(num_envs)
+            functools.partial(make_env, spec, piece, options, seed + i, i, residual)
+            for i in range(num_envs)
         ]
         self.num_envs = num_envs
         if num_envs == 1:

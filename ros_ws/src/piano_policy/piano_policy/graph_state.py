@@ -109,7 +109,8 @@ class ObservationJoiner:
         self._rewards.put((msg.episode, msg.step), msg.total)
 
     def ready(self):
-        """(episode, step, observation dict) of every step whose parts are all there."""
+        """(episode, step, observation dict, joint positions (J,) float64 in ``joint_names``
+        order, as the JointState gave them) of every step whose parts are all there."""
         out = []
         for key, state in sorted(self._steps.items()):
             if state.keyboard is None or state.joints is None or state.goal is None:
@@ -135,7 +136,7 @@ class ObservationJoiner:
                 previous_reward,
             )
             self._steps.pop(key)
-            out.append((episode, step, observation))
+            out.append((episode, step, observation, state.joints))
         return out
 
     def _at(self, stamp) -> StampStates:

@@ -27,6 +27,11 @@ class NetworkPlayer:
     """
 
     def __init__(self, policy: Policy, env):
+        if policy.residual is not None:
+            raise EnvSpecError(
+                "a residual policy corrects the expert's commands: play it in a "
+                "piano_policy.residual.ResidualEnv (train's evaluation) or the policy node"
+            )
         self.policy = policy
         self.env = env
 

@@ -75,7 +75,8 @@ def load_run(path: str | Path) -> Run:
         raise PlotError(f"{path} is not a run directory: {error}") from None
     if not rows:
         raise PlotError(f"{path}/metrics.csv has no rows yet")
-    metrics = {name: np.array([float(r[name]) for r in rows]) for name in rows[0]}
+    # an empty cell is a score with nothing to score (the pedal F1 of a piece without pedal)
+    metrics = {name: np.array([float(r[name] or "nan") for r in rows]) for name in rows[0]}
     return Run(path, config, metrics)
 
 
@@ -114,9 +115,9 @@ def mean_band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return mean, mean - half, mean + half
 
 
-def aligned(runs: list[Run], metric: str) -> tuple[np.ndarray, np.ndarray]:
-    """(steps common to every run, values (runs, steps)) of one metric."""
-    by_step = [dict(zip(r.metrics["step"].tolist(), r.metrics[metric])) for r in runs]
+def aligned(runs: list[Run], metric: str, x: str = "step") -> tuple[np.ndarray, np.ndarray]:
+    """(values of column ``x`` common to every run, the metric's values (runs, points))."""
+    by_step = [dict(zip(r.metrics[x].tolist(), r.metrics[metric])) for r in runs]
     steps = sorted(set.intersection(*(set(values) for values in by_step)))
     values = np.array([[values[s] for s in steps] for values in by_step], dtype=float)
     return np.array(steps), values.reshape(len(runs), len(steps))

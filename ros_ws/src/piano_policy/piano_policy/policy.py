@@ -1,4 +1,5 @@
-"""The deployable policy: an actor with its observation layout and architecture."""
+"""The deployable policy: an actor with its observation layout and architecture, and, for a
+residual player, what it corrects (``piano_policy.residual``)."""
 
 import os
 
@@ -6,9 +7,10 @@ import numpy as np
 import torch
 
 from piano_policy import checkpoint
-from piano_policy.config import to_dict
+from piano_policy.config import ConfigError, to_dict
 from piano_policy.layout import ObservationLayout
 from piano_policy.networks import Actor, NetworkConfig, build_actor
+from piano_policy.residual import Residual
 
 PIANO_ACTION_DIM = 45  # 22 right-hand, 22 left-hand actuators, then the sustain pedal
 
@@ -20,12 +22,20 @@ class Policy:
         layout: the observation layout the actor reads.
         network: the actor's architecture.
         actor: the network.
+        residual: set for a residual player: its actions correct the expert's command.
     """
 
-    def __init__(self, layout: ObservationLayout, network: NetworkConfig, actor: Actor):
+    def __init__(
+        self,
+        layout: ObservationLayout,
+        network: NetworkConfig,
+        actor: Actor,
+        residual: Residual | None = None,
+    ):
         self.layout = layout
         self.network = network
         self.actor = actor
+        self.residual = residual
 
     @classmethod
     def fresh(
@@ -67,6 +77,13 @@ class Policy:
         )
         policy = cls.fresh(saved_layout, saved_network, 0, action_dim, device)
         checkpoint.load_weights(policy.actor, payload.get("actor"), path, "actor")
+        if payload.get("residual") is not None:
+            try:
+                policy.residual = Residual.from_dict(payload["residual"])
+            except (KeyError, TypeError, ValueError, ConfigError) as error:
+                raise checkpoint.CheckpointError(
+                    f"{path} has no valid residual description: {error}"
+                ) from None
         return policy
 
     @property
@@ -113,6 +130,7 @@ class Policy:
             "network": to_dict(self.network),
             "action_dim": self.action_dim,
             "actor": self.actor.state_dict(),
+            "residual": None if self.residual is None else self.residual.to_dict(),
         }
 
     def save(self, path: str | os.PathLike) -> None:

@@ -10,6 +10,12 @@ parameters describe (lookahead, reduced_action_space, action_reward_observation)
 way; refused, a freshly initialised network plays. With `follow` set, it loads each checkpoint
 path announced on that topic. With `hold_topic` set, it holds its commands back while the last
 std_msgs/Bool on that topic is True (the lockstep sim waits) and sends them once it is False.
+
+A residual checkpoint (``piano_policy.residual``) corrects the IK expert: the node plans the
+piece its ``score.*`` parameters name (the score node's settings: ``score.piece`` ...) as the
+expert node does, and plays the expert's command at the step and the joint positions of the
+JointState, corrected by the network, exactly as the residual plays in-process. Residual and plain
+checkpoints of one architecture swap into each other.
 """
 
 import dataclasses
@@ -32,11 +38,17 @@ from piano_policy.graph_state import ObservationJoiner
 from piano_policy.layout import ObservationLayout
 from piano_policy.networks import NetworkConfig
 from piano_policy.policy import Policy
+from piano_policy.residual import ExpertBase, corrected_command
+from piano_score.config import ScoreConfig, load_trajectory
+from piano_score.music import ScoreError
 from piano_sim.actions import canonical_to_actuator
 from piano_sim.hands import joint_names
 from piano_sim.observation import flatten_observation, observation_space
-from piano_sim.physics import ctrl_range
+from piano_sim.physics import PianoPhysics, ctrl_range
 from piano_sim.scene import SceneConfig
+
+# the score node's settings a residual's expert plans the piece with (the lookahead is the node's)
+SCORE_FIELDS = tuple(f.name for f in dataclasses.fields(ScoreConfig) if f.name != "lookahead")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,9 +89,12 @@ class PolicyNode(Node):
     def __init__(self):
         super().__init__("policy_node")
         self.config = ros_graph.declare_config(self, PolicyNodeConfig())
-        scene = SceneConfig(reduced_action_space=self.config.reduced_action_space)
-        self.ctrl_range = ctrl_range(scene)
-        names = joint_names(self.config.reduced_action_space)
+        score = ros_graph.declare_config(self, ScoreConfig(), "score.", SCORE_FIELDS)
+        self.score_config = dataclasses.replace(score, lookahead=self.config.lookahead)
+        self.scene = SceneConfig(reduced_action_space=self.config.reduced_action_space)
+        self.ctrl_range = ctrl_range(self.scene)
+        self.joint_names = names = joint_names(self.config.reduced_action_space)
+        self.plans = {}  # the expert of each forearm plan a residual corrects, made once
         ranges = self.ctrl_range if self.config.action_reward_observation else None
         # the graph's observation, with the fingering part or without (a piece that has none)
         self.layouts = tuple(
@@ -89,11 +104,11 @@ class PolicyNode(Node):
             for fingering in (True, False)
         )
         self.expected_network = None  # any architecture, until one plays
-        self.policy = None
+        self.policy, self.base = None, None
         if self.config.checkpoint:
             try:
-                self.policy = self.load(self.config.checkpoint)
-                self.get_logger().info(f"playing {self.config.checkpoint}")
+                self.policy, self.base = self.load(self.config.checkpoint)
+                self.get_logger().info(f"playing {self.describe(self.config.checkpoint)}")
             except CheckpointError as error:
                 self.get_logger().error(f"checkpoint refused: {error}")
         if self.policy is None:
@@ -134,8 +149,9 @@ class PolicyNode(Node):
     # Checkpoints.
 
     def load(self, path):
-        """The policy of `path`, if it reads the graph's observations, acts on its actuators and
-        is of the architecture of the network playing (any, at start-up).
+        """(policy, the expert it corrects or None) of `path`, if it reads the graph's
+        observations, acts on its actuators and is of the architecture of the network playing
+        (any, at start-up); a residual's expert is planned here.
 
         Raises:
             CheckpointError: it does not load, or does not fit.
@@ -152,10 +168,45 @@ class PolicyNode(Node):
                 f"{self.config.reduced_action_space}, action_reward_observation "
                 f"{self.config.action_reward_observation})"
             )
-        return policy
+        return policy, self.expert_base(policy, path)
+
+    def expert_base(self, policy, path):
+        """The expert a residual policy corrects (None for a plain one), planned once per set of
+        forearm offsets.
+
+        Raises:
+            CheckpointError: the piece does not load, or the residual is of another piece.
+        """
+        residual = policy.residual
+        if residual is None:
+            return None
+        offsets = residual.forearm_offsets
+        key = None if offsets is None else offsets.tobytes()
+        if key not in self.plans:
+            try:
+                physics = PianoPhysics(self.scene)
+                if physics.joint_names != tuple(self.joint_names):
+                    raise ConfigError("the scene's joints are not in the graph's order")
+                trajectory = load_trajectory(self.score_config)
+                self.plans[key] = ExpertBase(trajectory, physics, offsets)
+            except (ScoreError, ConfigError, ValueError) as error:
+                raise CheckpointError(f"{path} is a residual player: {error}") from None
+        return self.plans[key]
+
+    def describe(self, path) -> str:
+        """What plays: the checkpoint, and the expert a residual corrects."""
+        residual = self.policy.residual
+        if residual is None:
+            return str(path)
+        expert = "plan" if residual.forearm_offsets is None else "searched forearms"
+        return (
+            f"{path} (residual, scale {residual.scale:g}, correcting the expert's {expert} of "
+            f"'{self.score_config.piece}')"
+        )
 
     def on_set_parameters(self, parameters):
         fixed = {f.name for f in dataclasses.fields(PolicyNodeConfig)} - RUNTIME_PARAMETERS
+        fixed |= {"score." + name for name in SCORE_FIELDS}
         for parameter in parameters:
             if parameter.name in fixed:
                 return SetParametersResult(
@@ -165,12 +216,13 @@ class PolicyNode(Node):
             if parameter.name != "checkpoint":
                 continue
             try:
-                policy = self.load(parameter.value)
+                policy, base = self.load(parameter.value)
             except CheckpointError as error:
                 self.get_logger().error(f"refused, the current network keeps playing: {error}")
                 return SetParametersResult(successful=False, reason=str(error))
-            self.policy = policy  # callbacks run one at a time: this lands between two steps
-            self.get_logger().info(f"now playing {parameter.value}")
+            # callbacks run one at a time: this lands between two steps
+            self.policy, self.base = policy, base
+            self.get_logger().info(f"now playing {self.describe(parameter.value)}")
         return SetParametersResult(successful=True)
 
     def on_announced(self, msg):
@@ -231,7 +283,7 @@ class PolicyNode(Node):
             self.held.clear()
 
     def answer(self):
-        for episode, step, observation in self.joiner.ready():
+        for episode, step, observation, joints in self.joiner.ready():
             if "fingering" not in dict(self.policy.layout.parts):
                 # a policy of an unfingered piece: RoboPianist's observation has no fingering
                 observation.pop("fingering", None)
@@ -240,7 +292,12 @@ class PolicyNode(Node):
             action = self.policy.act(
                 flat, deterministic, None if deterministic else self.generator
             )
-            command = canonical_to_actuator(np.asarray(action, dtype=np.float64), self.ctrl_range)
+            if self.base is None:
+                command = canonical_to_actuator(np.asarray(action, np.float64), self.ctrl_range)
+            else:
+                expert = self.base.command(step, joints)
+                scale = self.policy.residual.scale
+                command = corrected_command(expert, action, scale, self.ctrl_range)
             msg = HandCommand(episode=episode, step=step, position=command.tolist())
             if self.holding:
                 self.held.append(msg)
@@ -258,7 +315,10 @@ def main(args=None):
         PolicyNode,
         (ConfigError,),
         args,
-        parameters=config_parameters(PolicyNodeConfig()),
+        parameters=[
+            *config_parameters(PolicyNodeConfig()),
+            *config_parameters(ScoreConfig(), "score.", SCORE_FIELDS),
+        ],
         summary=__doc__,
     )
 

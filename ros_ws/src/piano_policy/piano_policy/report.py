@@ -10,8 +10,10 @@ its interval) between the configurations that differ in one axis. Writes into SW
 - ``report.md``: the final scores (key F1 with its precision and recall) and the probabilities
   of improvement, as Markdown tables;
 - ``intervals.csv``: configuration, metric, step, IQM, low, high, seeds (every curve point);
-- ``curves.png``: the seed paper's panels (training episode return, critic loss, policy loss,
-  key F1 of the evaluations) against steps, the IQM with its 95 % band.
+- ``curves.png``: the IQM with its 95 % band of each panel: for train trials the seed paper's
+  (training episode return, critic loss, policy loss, key F1 of the evaluations) against
+  steps; for distill trials key F1, precision, recall and the regression loss against the
+  teacher labels used (one point per DAgger round). ``MEASURES`` names them.
 """
 
 import argparse
@@ -30,25 +32,64 @@ from piano_policy.plot import PlotError, aligned, load_run
 from piano_policy.sweep import DONE, read_status
 
 SEED_AXES = frozenset({"seed"})
-# (metrics.csv column, panel title): the seed paper's Fig. 3 (a, c, d) and Fig. 4
-PANELS = (
-    ("train_episode_return", "episode return (training)"),
-    ("critic_loss", "critic loss"),
-    ("actor_loss", "policy loss"),
-    ("key_f1", "key F1 (evaluation)"),
-)
-# (score, column): the final scores of a trial; "mean" of a column is its mean over evaluations
-# (the area under its curve over the steps, a measure of how fast it rose)
-FINAL = (
-    ("eval return", "eval_episode_return"),
-    ("mean eval return over evaluations", "eval_episode_return:mean"),
-    ("key F1", "key_f1"),
-    ("key precision", "key_precision"),
-    ("key recall", "key_recall"),
-    ("critic loss", "critic_loss"),
-    ("policy loss", "actor_loss"),
-)
-IMPROVEMENT = ("key F1", "eval return", "mean eval return over evaluations")
+
+
+@dataclass(frozen=True)
+class Measures:
+    """What the trials of one kind are reported by."""
+
+    x: str
+    """the metrics.csv column the curves run along"""
+    x_label: str
+    panels: tuple[tuple[str, str], ...]
+    """(metrics.csv column, panel title) of each curve panel"""
+    final: tuple[tuple[str, str], ...]
+    """(score, column) of a trial's final scores; "column:mean" is its mean over evaluations
+    (the area under its curve, a measure of how fast it rose), "column:max" its best"""
+    improvement: tuple[str, ...]
+    """the final scores compared by probability of improvement"""
+
+
+MEASURES = {
+    "train": Measures(  # the panels are the seed paper's Fig. 3 (a, c, d) and Fig. 4
+        x="step",
+        x_label="environment steps",
+        panels=(
+            ("train_episode_return", "episode return (training)"),
+            ("critic_loss", "critic loss"),
+            ("actor_loss", "policy loss"),
+            ("key_f1", "key F1 (evaluation)"),
+        ),
+        final=(
+            ("eval return", "eval_episode_return"),
+            ("mean eval return over evaluations", "eval_episode_return:mean"),
+            ("key F1", "key_f1"),
+            ("key precision", "key_precision"),
+            ("key recall", "key_recall"),
+            ("critic loss", "critic_loss"),
+            ("policy loss", "actor_loss"),
+        ),
+        improvement=("key F1", "eval return", "mean eval return over evaluations"),
+    ),
+    "distill": Measures(  # one evaluation per DAgger round, after its training
+        x="labels",
+        x_label="teacher labels (one point per DAgger round)",
+        panels=(
+            ("key_f1", "key F1 (student, deterministic)"),
+            ("key_precision", "key precision"),
+            ("key_recall", "key recall"),
+            ("loss", "regression loss"),
+        ),
+        final=(
+            ("key F1", "key_f1"),
+            ("key precision", "key_precision"),
+            ("key recall", "key_recall"),
+            ("best key F1 over rounds", "key_f1:max"),
+            ("mean key F1 over rounds", "key_f1:mean"),
+        ),
+        improvement=("key F1", "best key F1 over rounds", "mean key F1 over rounds"),
+    ),
+}
 CONFIDENCE = 0.95
 FEW_SEEDS = 3  # below it, report.md says that the intervals say little
 
@@ -115,8 +156,9 @@ def improvement(pairs: dict[str, tuple], reps: int, seed: int) -> dict[str, np.n
     return {key: np.concatenate([point[key], interval[key][:, 0]]) for key in pairs}
 
 
-def load_sweep(sweep_dir: Path) -> tuple[list[Configuration], list[str]]:
-    """The configurations of a sweep's finished trials, and a line per trial left out.
+def load_sweep(sweep_dir: Path) -> tuple[list[Configuration], list[str], Measures]:
+    """The configurations of a sweep's finished trials, a line per trial left out, and what
+    its kind of trial is reported by.
 
     Raises:
         ReportError: not a sweep directory, or no trial has finished.
@@ -139,20 +181,21 @@ def load_sweep(sweep_dir: Path) -> tuple[list[Configuration], list[str]]:
         except PlotError as error:
             left_out.append(f"{trial['name']} ({error})")
             continue
-        point = {k: v for k, v in trial["point"].items() if k not in SEED_AXES}
+        # a seed axis by its dotted path too (a distill trial's is distill.seed)
+        point = {k: v for k, v in trial["point"].items() if k.split(".")[-1] not in SEED_AXES}
         label = ", ".join(f"{k.split('.')[-1]}={_show(v)}" for k, v in point.items()) or "all"
         configurations.setdefault(label, Configuration(label, point, [])).runs.append(run)
     if not configurations:
         raise ReportError(f"{sweep_dir}: no trial has finished")
-    return list(configurations.values()), left_out
+    return list(configurations.values()), left_out, MEASURES[described["sweep"]["kind"]]
 
 
-def curve_intervals(configurations, metric: str, reps: int, seed: int) -> dict:
-    """Per configuration label: (steps, (3, steps) IQM/low/high) of one metric, over the steps
-    where each of its runs has a value."""
+def curve_intervals(configurations, metric: str, reps: int, seed: int, x: str = "step") -> dict:
+    """Per configuration label: (x values, (3, points) IQM/low/high) of one metric, at the
+    values of column ``x`` where each of its runs has one."""
     steps, scores = {}, {}
     for c in configurations:
-        at, values = aligned(c.runs, metric)
+        at, values = aligned(c.runs, metric, x)
         keep = ~np.isnan(values).any(axis=0)
         if keep.any():
             steps[c.label], scores[c.label] = at[keep], values[:, keep]
@@ -160,15 +203,15 @@ def curve_intervals(configurations, metric: str, reps: int, seed: int) -> dict:
     return {label: (steps[label], estimates[label]) for label in scores}
 
 
-def final_scores(configuration: Configuration) -> np.ndarray:
-    """(runs, FINAL) scores of each run at its last evaluation."""
+def final_scores(configuration: Configuration, final: tuple) -> np.ndarray:
+    """(runs, scores) of each run's ``final`` scores (``Measures.final``)."""
+    reductions = {"mean": np.nanmean, "max": np.nanmax, "": lambda values: values[-1]}
     rows = []
     for run in configuration.runs:
         row = []
-        for _, column in FINAL:
+        for _, column in final:
             name, _, reduce = column.partition(":")
-            values = run.metrics[name]
-            row.append(float(np.nanmean(values)) if reduce == "mean" else float(values[-1]))
+            row.append(float(reductions[reduce](run.metrics[name])))
         rows.append(row)
     return np.array(rows)
 
@@ -186,51 +229,55 @@ def report(sweep_dir: str | Path, reps: int = 2000, seed: int = 0) -> dict:
     """Writes report.md, intervals.csv and curves.png into the sweep directory; returns the
     numbers written (curves, final, improvement, left_out)."""
     sweep_dir = Path(sweep_dir)
-    configurations, left_out = load_sweep(sweep_dir)
-    curves = {metric: curve_intervals(configurations, metric, reps, seed) for metric, _ in PANELS}
-    finals = {c.label: final_scores(c) for c in configurations}
+    configurations, left_out, measures = load_sweep(sweep_dir)
+    curves = {
+        metric: curve_intervals(configurations, metric, reps, seed, measures.x)
+        for metric, _ in measures.panels
+    }
+    finals = {c.label: final_scores(c, measures.final) for c in configurations}
     complete = {k: v[:, ~np.isnan(v).any(axis=0)] for k, v in finals.items()}
     final = {}
     for label, estimate in intervals(complete, reps, seed).items():
         known = ~np.isnan(finals[label]).any(axis=0)
-        final[label] = np.full((3, len(FINAL)), math.nan)
+        final[label] = np.full((3, len(measures.final)), math.nan)
         final[label][:, known] = estimate
     pairs = {}
     for x, y in differing_in_one_axis(configurations):
-        for score in IMPROVEMENT:
-            j = [name for name, _ in FINAL].index(score)
+        for score in measures.improvement:
+            j = [name for name, _ in measures.final].index(score)
             xs, ys = finals[x.label][:, [j]], finals[y.label][:, [j]]
             if not (np.isnan(xs).any() or np.isnan(ys).any()):
                 pairs[f"{x.label} > {y.label} | {score}"] = (xs, ys)
     probabilities = improvement(pairs, reps, seed) if pairs else {}
-    _write_intervals(sweep_dir / "intervals.csv", configurations, curves, final)
-    _plot(sweep_dir / "curves.png", configurations, curves)
-    _write_markdown(sweep_dir, configurations, final, probabilities, left_out, reps)
+    _write_intervals(sweep_dir / "intervals.csv", configurations, curves, final, measures)
+    _plot(sweep_dir / "curves.png", configurations, curves, measures)
+    _write_markdown(sweep_dir, configurations, final, probabilities, left_out, reps, measures)
     return {"curves": curves, "final": final, "improvement": probabilities, "left_out": left_out}
 
 
-def _write_intervals(path: Path, configurations, curves, final) -> None:
+def _write_intervals(path: Path, configurations, curves, final, measures: Measures) -> None:
     seeds = {c.label: len(c.runs) for c in configurations}
     with path.open("w", newline="") as file:
         out = csv.writer(file)
-        out.writerow(("configuration", "metric", "step", "iqm", "low", "high", "seeds"))
+        out.writerow(("configuration", "metric", measures.x, "iqm", "low", "high", "seeds"))
         for metric, by_label in curves.items():
             for label, (steps, estimate) in by_label.items():
                 for i, step in enumerate(steps):
                     out.writerow((label, metric, int(step), *estimate[:, i], seeds[label]))
         for label, estimate in final.items():
-            for j, (score, _) in enumerate(FINAL):
+            for j, (score, _) in enumerate(measures.final):
                 out.writerow((label, f"final {score}", "last", *estimate[:, j], seeds[label]))
 
 
-def _plot(path: Path, configurations, curves) -> None:
+def _plot(path: Path, configurations, curves, measures: Measures) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axes = plt.subplots(1, len(PANELS), figsize=(4.2 * len(PANELS), 3.8))
-    for (metric, title), axis in zip(PANELS, axes):
+    panels = measures.panels
+    figure, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.8))
+    for (metric, title), axis in zip(panels, axes):
         for c in configurations:
             if c.label not in curves[metric]:
                 continue
@@ -238,7 +285,7 @@ def _plot(path: Path, configurations, curves) -> None:
             line = axis.plot(steps, mean, label=f"{c.label} (n={len(c.runs)})")[0]
             axis.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
         axis.set_title(title)
-        axis.set_xlabel("environment steps")
+        axis.set_xlabel(measures.x_label)
         axis.grid(alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
     for axis in axes[1:]:  # a panel the first lacks (no training return yet) still has a legend
@@ -259,7 +306,9 @@ def _cell(estimate: np.ndarray, j: int) -> str:
     return f"{value:.3g} [{low:.3g}, {high:.3g}]"
 
 
-def _write_markdown(sweep_dir: Path, configurations, final, probabilities, left_out, reps):
+def _write_markdown(
+    sweep_dir: Path, configurations, final, probabilities, left_out, reps, measures: Measures
+):
     name = json.loads((sweep_dir / "sweep.json").read_text())["sweep"]["name"]
     lines = [
         f"# Sweep report: {name}",
@@ -268,11 +317,11 @@ def _write_markdown(sweep_dir: Path, configurations, final, probabilities, left_
         f"{CONFIDENCE:.0%} interval (rliable, {reps} resamples), at each trial's last "
         "evaluation. Curves: `curves.png`; every curve point: `intervals.csv`.",
         "",
-        "| configuration | seeds | " + " | ".join(name for name, _ in FINAL) + " |",
-        "| --- | --- |" + " --- |" * len(FINAL),
+        "| configuration | seeds | " + " | ".join(name for name, _ in measures.final) + " |",
+        "| --- | --- |" + " --- |" * len(measures.final),
     ]
     for c in configurations:
-        cells = [_cell(final[c.label], j) for j in range(len(FINAL))]
+        cells = [_cell(final[c.label], j) for j in range(len(measures.final))]
         lines.append(f"| {c.label} | {len(c.runs)} | " + " | ".join(cells) + " |")
     if probabilities:
         lines += [

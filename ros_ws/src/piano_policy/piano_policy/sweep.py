@@ -2,8 +2,8 @@
 
 A sweep file names the kind of trial, its base configuration, the axes and the budget::
 
-    kind: train                   # a key of KINDS
-    base:                         # fields of the kind's config (train's flag names)
+    kind: train                   # a key of KINDS: train or distill
+    base:                         # fields of the kind's config (its flag names)
       piece: twinkle
       eval_interval: 10000
     axes:                         # the grid: every combination is a trial
@@ -16,10 +16,12 @@ A sweep file names the kind of trial, its base configuration, the axes and the b
 Fields are named as the kind's command line names them (``gamma``, ``encoder``; the nested
 configs' fields by their own names) or by their dotted path (``droq.gamma``). The sweep directory
 (``--out``, by default ``runs/sweeps/<file stem>``) holds ``sweep.json`` (the sweep and its
-trials) and ``trials/<name>/`` per trial: the kind's own output (for train ``config.json``,
-``metrics.csv``, ``checkpoints/``), ``trial.log`` (what the trial printed) and, once it ended,
+trials) and ``trials/<name>/`` per trial: the kind's own output (``config.json``,
+``metrics.csv`` and, for train, ``checkpoints/``; for distill, ``rounds/`` and ``state.pt``),
+``trial.log`` (what the trial printed) and, once it ended,
 ``status.json`` (``done``, or ``failed`` with the error). ``--resume`` runs only the trials
-without a ``done`` status; a killed trial goes on from its checkpoint.
+without a ``done`` status; a killed trial goes on from its checkpoint (a distill trial from
+its last finished round).
 
 Each trial is a Ray task with one torch thread: a local Ray by default, the cluster at
 ``--address`` otherwise (every node needs this workspace installed and sourced).
@@ -49,6 +51,7 @@ import yaml
 
 from piano_policy import checkpoint
 from piano_policy.config import ConfigError, from_dict, to_dict
+from piano_policy.distill import DistillConfig, Distiller
 from piano_policy.train import TrainConfig, resume_payload, train
 
 SWEEP_KEYS = ("name", "kind", "base", "axes", "budget", "resources")
@@ -80,7 +83,27 @@ def run_train(config: TrainConfig) -> None:
     train(config, payload)
 
 
-KINDS: dict[str, Kind] = {"train": Kind(TrainConfig, run_train)}
+@dataclass(frozen=True)
+class DistillTrial:
+    """A distill trial's settings: the run's and its directory."""
+
+    distill: DistillConfig = dataclasses.field(default_factory=DistillConfig)
+    out: str = ""
+
+
+def run_distill(trial: DistillTrial) -> None:
+    """A distill trial: goes on after its last finished round when there is one."""
+    out = Path(trial.out)
+    distiller = Distiller(trial.distill, out, resume=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(to_dict(trial.distill), indent=2) + "\n")
+    distiller.run(progress=False)
+
+
+KINDS: dict[str, Kind] = {
+    "train": Kind(TrainConfig, run_train),
+    "distill": Kind(DistillTrial, run_distill),
+}
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -51,6 +52,7 @@ from piano_policy.layout import GOAL, LayoutError
 from piano_policy.learner import Learner, LearnerConfig, portable_generator_state
 from piano_policy.networks import NetworkConfig
 from piano_policy.replay import ReplayBuffer, ReplayError, Transitions
+from piano_policy.residual import Residual, search_offsets, zero_correction
 
 NUM_KEYS = 88
 METRICS = (
@@ -117,6 +119,13 @@ class TrainConfig(LearnerConfig):
     """continue the run in --out from its last checkpoint"""
     threads: int = 0
     """CPU threads of torch (0: torch's default); 1 is fastest on a shared or small CPU"""
+    residual_scale: float = 0.0
+    """> 0: a residual player: the network's action corrects the piano expert's command by up
+    to this many canonical units, from a zero mean head (it starts at the expert's F1); 0: the
+    network's action is the command"""
+    residual_teacher: Literal["plan", "search"] = "plan"
+    """the expert a residual player corrects: its plan, or the plan with the forearm offsets its
+    search finds in one episode (kept in the checkpoints)"""
     network: NetworkConfig = field(default_factory=NetworkConfig)
     """architecture"""
     droq: DroQConfig = field(default_factory=DroQConfig)
@@ -133,6 +142,10 @@ class TrainConfig(LearnerConfig):
             raise ConfigError(f"random_steps must be >= 0, got {self.random_steps}")
         if self.demonstrations and self.env != PIANO:
             raise ConfigError(f"demonstrations are bags of the piano graph, not of {self.env}")
+        if self.residual_scale and self.env != PIANO:
+            raise ConfigError(f"a residual player corrects the piano expert, not {self.env}")
+        if self.residual_teacher not in ("plan", "search"):
+            raise ConfigError(f"unknown residual_teacher {self.residual_teacher!r}")
 
 
 class Trainer:
@@ -147,12 +160,18 @@ class Trainer:
         self.config = config
         self.out = Path(config.out)
         options = parse_options(config.env_options)
-        self.envs = EnvBatch(config.env, config.piece, options, config.seed, config.num_envs)
-        self.eval_env = make_env(config.env, config.piece, options, config.seed)
+        residual = self._residual(options)
+        self.envs = EnvBatch(
+            config.env, config.piece, options, config.seed, config.num_envs, residual
+        )
+        self.eval_env = make_env(config.env, config.piece, options, config.seed, 0, residual)
         layout, action_dim = self.envs.layout, self.envs.action_dim
         self.learner = Learner(
             config, layout, action_dim, config.network, config.droq, config.num_envs
         )
+        if residual is not None:  # a resume loads the learned weights over the zeros
+            self.learner.agent.policy.residual = residual
+            zero_correction(self.learner.agent.actor)
         self.learner.training_state = self._state
         self.device = self.learner.device
         if config.demonstrations:
@@ -166,6 +185,19 @@ class Trainer:
         self.episode_return = [0.0] * n
         self.episode_actions: list[list[np.ndarray]] = [[] for _ in range(n)]
         self.finished_returns: list[float] = []
+
+    def _residual(self, options: dict) -> Residual | None:
+        """What a residual player corrects (None for a plain one); the search teacher's
+        offsets come from one clean episode, seed 0, as deterministic as the env."""
+        config = self.config
+        if not config.residual_scale:
+            return None
+        offsets = None
+        if config.residual_teacher == "search":
+            env = make_env(config.env, config.piece, options, config.seed)
+            offsets = search_offsets(env.unwrapped, config.piece)
+            env.close()
+        return Residual(config.residual_scale, offsets)
 
     @property
     def replay(self) -> ReplayBuffer:

@@ -145,7 +145,7 @@ class TransitionAssembler:
             self._flushing = False
 
     def _collect(self):
-        for episode, step, observation in self.joiner.ready():
+        for episode, step, observation, _ in self.joiner.ready():
             if episode > self._finished:
                 self.observations[(episode, step)] = flatten_observation(observation)
             self._delivered("observation", (episode, step))

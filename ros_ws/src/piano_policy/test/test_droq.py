@@ -146,6 +146,25 @@ def test_bc_weight_pulls_the_actor_to_the_demonstrated_rows_only_when_set(
         DroQConfig(bc_weight=-1.0)
 
 
+def test_anchor_weight_pulls_every_row_s_deterministic_action_towards_zero(
+    layout, small_network, observations
+):
+    batch_rows = filled_replay(layout, observations).sample(32, np.random.default_rng(1))
+
+    def action_size(anchor_weight):
+        agent = agent_of(layout, small_network("mlp"), anchor_weight=anchor_weight)
+        batch = agent.batch(vars(batch_rows))
+        for _ in range(30):
+            agent.update([batch])
+        with torch.no_grad():
+            return agent.actor.mode(batch.obs).square().mean().item()
+
+    plain = action_size(0.0)
+    assert action_size(100.0) < 0.5 * plain
+    with pytest.raises(ConfigError, match="anchor_weight"):
+        DroQConfig(anchor_weight=-1.0)
+
+
 def test_the_critic_target_is_the_entropy_backed_minimum_discounted_by_termination_only(
     layout, small_network, observations
 ):

@@ -58,9 +58,10 @@ def test_a_new_sims_states_join_though_their_stamps_are_below_the_old_sims(traje
     joiner.add_keyboard(keyboard)
     assert joiner.ready() == []
     add_goal(joiner, trajectory, 0, 0)
-    [(episode, step, observation)] = joiner.ready()
+    [(episode, step, observation, joints)] = joiner.ready()
     assert (episode, step) == (0, 0)
     assert np.allclose(observation[RH_JOINTS], 0.2)
+    assert joints.dtype == np.float64 and np.allclose(joints, 0.2)
 
 
 def two_episodes_of_messages(steps, seed):
@@ -140,7 +141,7 @@ def test_the_final_state_and_the_next_episodes_first_share_a_stamp_and_both_join
             joiner.add_goal(msg, goal_window_arrays(msg))
         else:
             getattr(joiner, f"add_{kind}")(msg)
-        for episode, step, observation in joiner.ready():
+        for episode, step, observation, _ in joiner.ready():
             built[(episode, step)] = flatten_observation(observation)
     assert built.keys() == expected.keys()  # episode 1's step 0 among them
     for key, observation in expected.items():
