@@ -129,13 +129,19 @@ def _truncated_piece(path, steps):
 def test_checkpoint_swap_between_steps_and_refusals(graph, ros_node, env, tmp_path):
     from sensor_msgs.msg import JointState
 
+    from piano_expert.expert import Expert
     from piano_graph.ros_graph import STEP_QOS
     from piano_interfaces.msg import GoalWindow, HandCommand, KeyboardState
+    from piano_policy.residual import Residual, zero_correction
     from piano_sim.actions import canonical_to_actuator
 
     first, second = fresh_policy(env, seed=1), fresh_policy(env, seed=2)
     first.save(tmp_path / "first.pt")
     second.save(tmp_path / "second.pt")
+    residual = fresh_policy(env, seed=5)
+    zero_correction(residual.actor)
+    residual.residual = Residual(0.1)
+    residual.save(tmp_path / "residual.pt")
     fresh_policy(env, seed=1, lookahead=5).save(tmp_path / "lookahead5.pt")
     fresh_policy(env, seed=1, encoder="gru").save(tmp_path / "gru.pt")
     (tmp_path / "corrupt.pt").write_bytes((tmp_path / "first.pt").read_bytes()[:300])
@@ -154,6 +160,7 @@ def test_checkpoint_swap_between_steps_and_refusals(graph, ros_node, env, tmp_pa
         lambda: all(p.get_subscription_count() for p in publishers.values()), timeout=30
     )
     trajectory = load_trajectory(ScoreConfig(piece=PIECE))
+    expert, ctrl = Expert(trajectory, env.physics), env.physics.ctrl_range  # the node's score.*
     observation, _ = env.reset(seed=0)
 
     def play(step, policy):
@@ -162,9 +169,12 @@ def test_checkpoint_swap_between_steps_and_refusals(graph, ros_node, env, tmp_pa
             publishers[type(msg)].publish(msg)
         assert ros_node.spin_until(lambda: commands and commands[-1].step == step), node.output
         action = policy.act(env.flatten(env.task.observation(env.task.goal())))
-        expected = canonical_to_actuator(np.asarray(action, np.float64), env.physics.ctrl_range)
+        if policy.residual is None:
+            expected = canonical_to_actuator(np.asarray(action, np.float64), ctrl)
+        else:  # the expert's own command: the residual has learned no correction
+            expected = np.clip(expert.act(step, env.physics.joint_positions), *ctrl.T)
         assert list(commands[-1].position) == expected.tolist()
-        env.step(action)
+        env.step_command(expected)
 
     play(0, first)
     swapped = graph.run("ros2", "param", "set", "/policy_node", "checkpoint",
@@ -178,6 +188,11 @@ def test_checkpoint_swap_between_steps_and_refusals(graph, ros_node, env, tmp_pa
         assert refused.returncode == 1 and "Setting parameter failed" in refused.stdout, bad
         assert reason in refused.stdout.lower(), refused.stdout
     play(2, second)  # the current network keeps playing
+    for policy, path in ((residual, "residual.pt"), (second, "second.pt")):
+        swapped = graph.run("ros2", "param", "set", "/policy_node", "checkpoint",
+                            str(tmp_path / path))  # fmt: skip
+        assert "Set parameter successful" in swapped.stdout, swapped
+        play(3 if policy is residual else 4, policy)  # into a residual and back
     assert node.popen.poll() is None
 
 

@@ -88,6 +88,10 @@ class DroQConfig:
     anchor_weight: float = 0.0
     """a pull of the deterministic action towards 0 on every row, times mean |Q|: for a
     residual player, behaviour cloning of the expert it corrects (0: none)"""
+    actor_delay: int = 0
+    """updates that step the critics alone before the actor and temperature step too, so the
+    actor first follows critics that know the data's values (for a residual player: the
+    expert's)"""
     compile: bool = False
     """run the critic and actor losses through torch.compile (the first update compiles for
     seconds to minutes; the same numbers as eager to float rounding)"""
@@ -101,8 +105,8 @@ class DroQConfig:
             raise ConfigError("batch_size, num_critics and utd_ratio must be >= 1")
         if min(self.actor_lr, self.critic_lr, self.temperature_lr, self.initial_temperature) <= 0:
             raise ConfigError("learning rates and the initial temperature must be positive")
-        if min(self.bc_weight, self.anchor_weight) < 0:
-            raise ConfigError("bc_weight and anchor_weight must be >= 0")
+        if min(self.bc_weight, self.anchor_weight, self.actor_delay) < 0:
+            raise ConfigError("bc_weight, anchor_weight and actor_delay must be >= 0")
 
 
 @dataclass
@@ -180,6 +184,7 @@ class DroQ:
         self.critic_optimizer = _adam(self.critic_parameters, config.critic_lr)
         self.temperature_optimizer = _adam([self.log_alpha], config.temperature_lr)
         self.generator = torch.Generator(self.device).manual_seed(seed + 1)
+        self.updates = 0  # calls of update (the actor_delay clock)
         # Dropout is on in every critic evaluation, target ones included (robopianist-rl).
         self.critics.train()
         self.target_critics.train()
@@ -214,7 +219,8 @@ class DroQ:
 
         Returns:
             Detached scalars on the device (no host sync): critic_loss and q (of the last
-            critic step), actor_loss, temperature_loss, temperature, entropy.
+            critic step), actor_loss, temperature_loss, temperature, entropy (the last four
+            once ``actor_delay`` updates have passed).
 
         Raises:
             ValueError: not ``utd_ratio`` batches.
@@ -223,6 +229,9 @@ class DroQ:
             raise ValueError(f"{len(batches)} batches for utd_ratio {self.config.utd_ratio}")
         for batch in batches:
             critic_loss, q = self.update_critics(batch)
+        self.updates += 1
+        if self.updates <= self.config.actor_delay:
+            return {"critic_loss": critic_loss, "q": q}
         actor_loss, entropy = self.update_actor(batches[-1], demonstrated)
         temperature_loss = self.log_alpha.exp() * (entropy - self.target_entropy)
         self.temperature_optimizer.zero_grad(set_to_none=True)
@@ -335,6 +344,7 @@ class DroQ:
             "critic_optimizer": self.critic_optimizer.state_dict(),
             "temperature_optimizer": self.temperature_optimizer.state_dict(),
             "generator": self.generator.get_state(),
+            "updates": self.updates,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -358,3 +368,4 @@ class DroQ:
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.temperature_optimizer.load_state_dict(state["temperature_optimizer"])
         self.generator.set_state(state["generator"])
+        self.updates = int(state.get("updates", 0))  # older states: no actor_delay clock

@@ -14,6 +14,7 @@ in the policy (:class:`Residual`), so every player of the checkpoint, in-process
 graph, corrects the same expert.
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,11 +71,20 @@ def to_canonical(command: np.ndarray, ctrl_range: np.ndarray) -> np.ndarray:
     return np.clip(actuator_to_canonical(command, ctrl_range), -1.0, 1.0)
 
 
+INITIAL_STD = 0.1
+"""the pre-tanh standard deviation of a fresh residual's sampled corrections: with scale 0.1,
+about 0.01 canonical units (6 mm of forearm travel), where the actor's usual initial std of
+about 1 would shake the expert by ten times that while it explores"""
+
+
 def zero_correction(actor: torch.nn.Module) -> None:
-    """Zeroes the actor's mean head, so its deterministic correction is 0 everywhere."""
+    """Zeroes the actor's mean head, so its deterministic correction is 0 everywhere, and
+    starts its exploration at ``INITIAL_STD`` everywhere."""
     with torch.no_grad():
         actor.mean.weight.zero_()
         actor.mean.bias.zero_()
+        actor.log_std.weight.zero_()
+        actor.log_std.bias.fill_(math.log(INITIAL_STD))
 
 
 class ExpertBase:

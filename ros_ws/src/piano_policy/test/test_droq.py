@@ -165,6 +165,24 @@ def test_anchor_weight_pulls_every_row_s_deterministic_action_towards_zero(
         DroQConfig(anchor_weight=-1.0)
 
 
+def test_actor_delay_steps_the_critics_alone_first_and_resumes_its_clock(
+    layout, small_network, observations
+):
+    batch_rows = filled_replay(layout, observations).sample(32, np.random.default_rng(1))
+    agent = agent_of(layout, small_network("mlp"), actor_delay=3)
+    batch = agent.batch(vars(batch_rows))
+    actor = [p.detach().clone() for p in agent.actor.parameters()]
+    alpha = agent.log_alpha.item()
+    for _ in range(3):
+        assert set(agent.update([batch])) == {"critic_loss", "q"}
+    assert all(torch.equal(a, p) for a, p in zip(actor, agent.actor.parameters()))
+    assert agent.log_alpha.item() == alpha
+    restored = agent_of(layout, small_network("mlp"), actor_delay=3)
+    restored.load_state_dict(agent.state_dict())
+    assert "actor_loss" in restored.update([batch])  # the fourth update steps the actor
+    assert not all(torch.equal(a, p) for a, p in zip(actor, restored.actor.parameters()))
+
+
 def test_the_critic_target_is_the_entropy_backed_minimum_discounted_by_termination_only(
     layout, small_network, observations
 ):

@@ -16,6 +16,7 @@ from piano_policy.network_player import NetworkPlayer
 from piano_policy.networks import NetworkConfig
 from piano_policy.policy import Policy
 from piano_policy.residual import (
+    INITIAL_STD,
     ExpertBase,
     Residual,
     corrected_command,
@@ -52,6 +53,15 @@ def test_a_fresh_residual_plays_the_expert_s_episode_bit_for_bit(twinkle_opening
     assert np.array_equal(np.array(activations), episode.key_activation)
     assert episode.key_activation.any()  # the expert pressed keys: the comparison means something
     assert np.array_equal(residual_joints, piano.physics.joint_positions)
+
+
+def test_a_fresh_residual_explores_gently_around_the_expert(twinkle_opening):
+    env = make_env(PIANO, str(twinkle_opening[0]), {}, 0)
+    policy = residual_policy(env)
+    observations = torch.zeros(4, env.layout.size)
+    mean, log_std = policy.actor(observations)
+    assert torch.equal(mean, torch.zeros_like(mean))
+    assert torch.allclose(log_std, torch.full_like(log_std, np.log(INITIAL_STD)))
 
 
 def test_a_correction_moves_the_command_by_its_scale_of_the_half_range_and_stays_in_range():

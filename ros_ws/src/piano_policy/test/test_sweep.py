@@ -72,7 +72,7 @@ def resumed_sweep(tmp_path_factory, subprocess_env):
     out = root / "out"
     runner = sweep_cli(env, file, "--out", out, "--max-parallel", "1")
     first, second = out / "trials" / "gamma-0.84_seed-0", out / "trials" / "gamma-0.84_seed-1"
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 600  # Ray runs its workers niced: slow beside other load
     while not (status(first) and (second / "checkpoints" / "last.pt").exists()):
         assert runner.poll() is None and time.monotonic() < deadline, runner.stdout.read()
         time.sleep(0.05)
@@ -220,3 +220,43 @@ def test_the_sweep_files_expand_to_valid_trials(tmp_path, name, trials):
     # each file says how to run it and on what
     text = (SWEEPS / f"{name}.yaml").read_text()
     assert f"sweep sweeps/{name}.yaml" in text and "hardware" in text.lower()
+
+
+def test_distill_trials_run_resume_and_are_reported_against_the_teacher_labels(
+    tmp_path, twinkle_opening
+):
+    from piano_policy.config import to_dict
+    from piano_policy.sweep import Runner, run_trial
+
+    spec = {
+        "name": "students",
+        "kind": "distill",
+        "base": {"piece": str(twinkle_opening[0]), "episodes_per_round": 1,
+                 "updates_per_round": 5, "batch_size": 16, "hidden_dims": [8]},
+        "axes": {"seed": [0, 1], "encoder": ["mlp", "rnn"]},
+        "budget": {"rounds": 2},
+    }  # fmt: skip
+    (tmp_path / "students.yaml").write_text(yaml.safe_dump(spec))
+    sweep = Sweep.load(tmp_path / "students.yaml")
+    out = tmp_path / "out"
+    runner = Runner(sweep, out)
+    runner.prepare(resume=False)
+    configs = {t.name: to_dict(sweep.config(t, t.folder(out))) for t in sweep.trials()}
+    for trial in sweep.trials():  # in process, as a Ray worker runs them
+        folder = trial.folder(out)
+        done = run_trial(sweep.kind, configs[trial.name], str(folder))
+        assert done["state"] == "done", (folder / "trial.log").read_text()
+    first = sweep.trials()[0]
+    rounds = (first.folder(out) / "metrics.csv").read_text()
+    assert run_trial(sweep.kind, configs[first.name], str(first.folder(out)))["state"] == "done"
+    assert (first.folder(out) / "metrics.csv").read_text() == rounds  # no round played again
+
+    result = report(out, reps=200)
+    assert set(result["curves"]) == {"key_f1", "key_precision", "key_recall", "loss"}
+    steps, _ = result["curves"]["key_f1"]["encoder=mlp"]
+    labels = [int(row["labels"]) for row in csv.DictReader(rounds.splitlines())]
+    assert list(steps) == labels and labels[1] == 2 * labels[0]  # one point per round
+    with (out / "intervals.csv").open() as file:
+        assert next(csv.reader(file))[:3] == ["configuration", "metric", "labels"]
+    text = (out / "report.md").read_text()
+    assert "| encoder=mlp | 2 |" in text and "best key F1 over rounds" in text
