@@ -118,6 +118,8 @@ def test_a_restarted_sim_plays_at_the_pace_of_the_first_and_the_evaluator_report
     assert ros_node.spin_until(ended, 60), second.output + playing.output
     ros_node.spin_until(lambda: False, 0.5)  # the last states and commands
     new = states[len(old) :]
+    while new and new[0][1].step > 0:  # the killed sim's last states, still in flight
+        new.pop(0)
     steps = [m.step for _, m in new]
     # every state published once (step 0 may wait for the last subscriptions): none waited
     # for the republish period

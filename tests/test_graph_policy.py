@@ -65,7 +65,7 @@ def test_node_observation_equals_env_observation(env):
         for i in rng.permutation(3):
             assert joiner.ready() == []
             parts[i]()
-        [(episode, ready_step, built)] = joiner.ready()
+        [(episode, ready_step, built, _)] = joiner.ready()
         assert (episode, ready_step) == (0, step)
         assert built.keys() == observation.keys()
         for key in observation:

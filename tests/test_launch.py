@@ -181,7 +181,12 @@ def test_the_performance_file_chooses_the_player_and_moves_the_graph_with_its_na
     ]
     assert dict(expert[3].parameters) == {"piece": "fur_elise", "forearm_search": "false"}
     network = load(PERFORMANCE, {"player": "network", "checkpoint": "a.pt", "seed": "4"})
-    assert dict(network[3].parameters) == {"checkpoint": "a.pt", "seed": "4"}
+    # the piece too: a residual checkpoint's expert plans the score node's piece
+    assert dict(network[3].parameters) == {
+        "checkpoint": "a.pt",
+        "seed": "4",
+        "score.piece": "fur_elise",
+    }
     assert network[3].executable == "policy_node"
     moved = load(PERFORMANCE, {"namespace": "/g0"})
     assert {n.namespace for n in moved} == {"/g0"} and {n.namespace for n in expert} == {"/"}

@@ -89,7 +89,8 @@ def test_play_without_the_expert_names_it_and_plays_nothing(graph, python, tmp_p
         p for p in prefixes if Path(p).name != "piano_expert"
     )
     out = tmp_path / "run"
-    result = graph.run(python, "scripts/play.py", "--piece", "twinkle", "--out", out)
+    result = graph.run(python, "scripts/play.py", "--piece", "twinkle", "--policy", "expert",
+                       "--out", out)  # fmt: skip
     assert result.returncode == 1, result.stdout + result.stderr
     assert "[play] no performance took place: not built: piano_expert expert_node" in (
         result.stdout

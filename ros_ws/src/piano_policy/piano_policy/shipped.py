@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 DIRECTORY = Path(__file__).resolve().parent / "data" / "checkpoints"
-PIECES = {"twinkle": "twinkle"}
+PIECES = {"twinkle": "twinkle_student"}
 """piece (repertoire name) -> the name of its own player"""
 GENERALIST = "generalist"
 """the player of any other piece, where it ships"""

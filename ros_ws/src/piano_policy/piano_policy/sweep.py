@@ -261,7 +261,10 @@ def run_trial(kind: str, config: dict, folder: str) -> dict:
         contextlib.redirect_stdout(log),
         contextlib.redirect_stderr(log),
     ):
-        print(f"sweep: trial starts, pid {os.getpid()}, {time.strftime('%Y-%m-%d %H:%M:%S')}")
+        print(
+            f"sweep: trial starts, pid {os.getpid()}, niceness {os.nice(0)}, "
+            f"{time.strftime('%Y-%m-%d %H:%M:%S')}"
+        )
         try:
             KINDS[kind].run(from_dict(KINDS[kind].config, config))
             status = {"state": DONE}
@@ -415,6 +418,9 @@ def start_ray(address: str | None) -> None:
 
     options = {"log_to_driver": False, "logging_level": logging.WARNING}
     if address is None:
+        # Ray runs its workers at niceness 15 by default: on a machine that does other work
+        # too, the trials (the sweep's whole point) would then get what the rest leaves
+        os.environ.setdefault("RAY_worker_niceness", "0")
         # "local": a Ray of its own, even where a cluster started with `ray start` runs here
         ray.init(address="local", include_dashboard=False, **options)
         return

@@ -3,6 +3,7 @@
 import csv
 import hashlib
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -95,6 +96,8 @@ def test_a_killed_sweep_resumes_only_its_missing_trials(resumed_sweep):
     assert snapshot(out / "trials" / "gamma-0.84_seed-0") == finished
     # the killed one went on from its checkpoint; every trial has each evaluation once
     assert "train: resumed from step" in (killed / "trial.log").read_text()
+    # a local Ray runs its trials at the runner's niceness, not Ray's default of 15
+    assert f"niceness {os.nice(0)}," in (killed / "trial.log").read_text()
     for trial in trials:
         with open(out / "trials" / trial / "metrics.csv", newline="") as file:
             assert [int(r["step"]) for r in csv.DictReader(file)] == [200, 400]
@@ -179,7 +182,7 @@ def test_unknown_fields_and_keys_are_refused_naming_them(tmp_path):
     ):
         Sweep.load(typo)
     typo.write_text("kind: refine\n")
-    with pytest.raises(SweepError, match="unknown kind 'refine' \\(known: train\\)"):
+    with pytest.raises(SweepError, match="unknown kind 'refine' \\(known: train, distill\\)"):
         Sweep.load(typo)
     typo.write_text("kind: train\naxis: {seed: [0]}\n")
     with pytest.raises(SweepError, match="unknown sweep keys axis"):
