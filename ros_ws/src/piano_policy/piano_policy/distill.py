@@ -60,7 +60,8 @@ from piano_policy.envs import PIANO, EnvSpecError, make_env, parse_options
 from piano_policy.layout import GOAL, ObservationLayout
 from piano_policy.networks import Actor, NetworkConfig
 from piano_policy.policy import Policy
-from piano_policy.residual import episode_trajectory, search_offsets, to_canonical
+from piano_policy.residual import episode_trajectory, search_offsets
+from piano_policy.transitions import to_canonical
 
 JOINT_PARTS = ("lh_shadow_hand/joints_pos", "rh_shadow_hand/joints_pos")
 MIN_JOINT_STD = 0.01  # rad or m: a joint the teacher hardly moves is not blown up

@@ -64,13 +64,6 @@ def corrected_command(
     return np.clip(np.asarray(expert, np.float64) + shift, low, high)
 
 
-def to_canonical(command: np.ndarray, ctrl_range: np.ndarray) -> np.ndarray:
-    """An actuator command as a canonical action, clipped to [-1, 1]."""
-    from piano_sim.actions import actuator_to_canonical
-
-    return np.clip(actuator_to_canonical(command, ctrl_range), -1.0, 1.0)
-
-
 INITIAL_STD = 0.1
 """the pre-tanh standard deviation of a fresh residual's sampled corrections: with scale 0.1,
 about 0.01 canonical units (6 mm of forearm travel), where the actor's usual initial std of

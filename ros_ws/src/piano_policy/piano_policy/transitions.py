@@ -41,6 +41,11 @@ STREAMS = {
 }
 
 
+def to_canonical(command: np.ndarray, ctrl_range: np.ndarray) -> np.ndarray:
+    """An actuator command as the canonical action it is learned as, clipped to [-1, 1]."""
+    return np.clip(actuator_to_canonical(command, ctrl_range), -1.0, 1.0)
+
+
 class TransitionAssembler:
     """Feeds one replay stream with the transitions of the episodes it is shown.
 
@@ -97,7 +102,7 @@ class TransitionAssembler:
     def add_command(self, msg):
         command = np.asarray(msg.position, dtype=np.float64)
         if command.shape == (len(self.ctrl_range),) and np.isfinite(command).all():
-            canonical = np.clip(actuator_to_canonical(command, self.ctrl_range), -1.0, 1.0)
+            canonical = to_canonical(command, self.ctrl_range)
             self.actions[(msg.episode, msg.step)] = canonical.astype(np.float32)
         self._delivered("command", (msg.episode, msg.step))
         self._feed()
