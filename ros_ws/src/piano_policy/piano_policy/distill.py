@@ -60,7 +60,7 @@ from piano_policy.envs import PIANO, EnvSpecError, make_env, parse_options
 from piano_policy.layout import GOAL, ObservationLayout
 from piano_policy.networks import Actor, NetworkConfig
 from piano_policy.policy import Policy
-from piano_policy.residual import episode_trajectory, search_offsets
+from piano_policy.residual import ExpertBase, episode_trajectory, search_offsets
 from piano_policy.transitions import to_canonical
 
 JOINT_PARTS = ("lh_shadow_hand/joints_pos", "rh_shadow_hand/joints_pos")
@@ -152,21 +152,19 @@ class Teacher:
     """
 
     def __init__(self, env, piece: str, kind: str):
-        from piano_expert.expert import Expert
-
         self.env = env
-        self.expert = Expert(episode_trajectory(piece, env.task.config), env.physics)
-        if kind == "search":
-            self.expert.shift_forearms(search_offsets(env, piece))
+        offsets = search_offsets(env, piece) if kind == "search" else None
+        # the expert a residual player of the same teacher corrects
+        self.base = ExpertBase(episode_trajectory(piece, env.task.config), env.physics, offsets)
 
     @property
     def skipped_notes(self) -> int:
         """Notes the expert cannot finger (not played, not taught)."""
-        return len(self.expert.skipped_notes)
+        return len(self.base.expert.skipped_notes)
 
     def command(self, step: int) -> np.ndarray:
         """The actuator command (A,) for the env's current state at ``step``."""
-        return self.expert.act(step, self.env.physics.joint_positions)
+        return self.base.command(step, self.env.physics.joint_positions)
 
 
 def record_episode(
