@@ -24,10 +24,12 @@ base:
   eval_interval: 1000
   checkpoint_interval: 2000
   replay_capacity: 100000
+# Seeds outermost, the seed's own gamma first: a sweep stopped part-way (and resumed later)
+# has every configuration at equal seeds and the main comparison's trials first.
 axes:
-  encoder: [mlp, rnn]
-  gamma: [0.69, 0.84, 0.99]
   seed: [0, 1, 2]
+  gamma: [0.84, 0.99, 0.69]
+  encoder: [mlp, rnn]
 budget:
   steps: 20000
 resources: {num_cpus: 1, num_gpus: 0}

@@ -29,6 +29,7 @@ Encoder = Literal["mlp", "rnn", "gru", "lstm", "attention"]
 Activation = Literal["relu", "gelu"]
 _RECURRENT = {"rnn": nn.RNN, "gru": nn.GRU, "lstm": nn.LSTM}
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU}
+LAYER_NORM_EPS = 1e-5  # torch's and flax's default
 
 
 @dataclass(frozen=True)
@@ -227,31 +228,43 @@ class Actor(nn.Module):
         return torch.tanh(self(flat)[0])
 
 
-def dropout_mask(
-    like: torch.Tensor, rate: float, generator: torch.Generator | None
-) -> torch.Tensor:
-    """A dropout mask of ``like``'s shape: 0 with probability ``rate``, else 1 / (1 − rate).
+def dropped_positions(
+    sizes: list[int],
+    rate: float,
+    generator: torch.Generator | None,
+    device: torch.device | str = "cpu",
+) -> list[torch.Tensor]:
+    """The flat positions that dropout zeroes in tensors of ``sizes`` elements: each position
+    of each tensor independently with probability ``rate``, all from one stream of draws
+    (the hidden layers of one forward pass draw together).
 
     On the CPU, where drawing one number per element is a tenth of a DroQ update at rate 0.01,
-    the dropped positions come from the geometric gaps between them (inverse CDF), about
-    rate·n draws for the same Bernoulli distribution; on other devices, one uniform each.
+    the positions come from the geometric gaps between them (inverse CDF), about rate·n draws
+    for the same Bernoulli distribution; on other devices, one uniform each.
     """
-    if like.device.type != "cpu":
-        keep = torch.rand(like.shape, generator=generator, device=like.device, dtype=like.dtype)
-        return (keep >= rate).to(like.dtype) / (1.0 - rate)
-    size, expected = like.numel(), like.numel() * rate
-    dropped, last = [], -1
-    while last < size:
-        count = int(expected + 6.0 * math.sqrt(expected)) + 16  # rarely more than one round
-        uniform = torch.rand(count, generator=generator, dtype=torch.float64)
-        gaps = torch.floor(torch.log(uniform) / math.log1p(-rate)) + 1  # P(k) = (1−p)^(k−1)·p
-        positions = last + torch.cumsum(gaps.clamp_(max=size + 1), dim=0).long()
-        dropped.append(positions)
-        last = int(positions[-1])
-    mask = torch.full((size,), 1.0 / (1.0 - rate), dtype=like.dtype)
-    positions = dropped[0] if len(dropped) == 1 else torch.cat(dropped)
-    mask[positions[positions < size]] = 0.0
-    return mask.view(like.shape)
+    total = sum(sizes)
+    if torch.device(device).type != "cpu":
+        keep = torch.rand(total, generator=generator, device=device)
+        positions = (keep < rate).nonzero().squeeze(1)
+    else:
+        expected, last, dropped = total * rate, -1, []
+        while last < total:
+            count = int(expected + 6.0 * math.sqrt(expected)) + 16  # rarely more than one round
+            uniform = torch.rand(count, generator=generator, dtype=torch.float64)
+            gaps = torch.floor(torch.log(uniform) / math.log1p(-rate)) + 1  # P(k) = (1−p)^(k−1)·p
+            found = last + torch.cumsum(gaps.clamp_(max=total + 1), dim=0).long()
+            dropped.append(found)
+            last = int(found[-1])
+        positions = dropped[0] if len(dropped) == 1 else torch.cat(dropped)
+    starts = [sum(sizes[:index]) for index in range(len(sizes))]
+    bounds = torch.tensor([*starts, total], device=positions.device)
+    cuts = torch.searchsorted(positions, bounds).tolist()  # the positions are increasing
+    return [positions[cuts[i] : cuts[i + 1]] - starts[i] for i in range(len(sizes))]
+
+
+def zero_at_(x: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
+    """``x`` with the elements at these flat positions set to 0, in place."""
+    return x.put_(positions, x.new_zeros(()).expand(positions.shape))
 
 
 class StackedLinear(nn.Module):
@@ -265,16 +278,22 @@ class StackedLinear(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(members, B, out) from (members, B, in), or from (B, in) that every member reads."""
-        if x.dim() == 2:
-            x = x.expand(self.weight.shape[0], *x.shape)
-        return torch.baddbmm(self.bias, x, self.weight)
+        return torch.baddbmm(self.bias, _members(x, self.weight.shape[0]), self.weight)
 
 
-def _tanh_(pre: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-    """tanh(pre) into ``out`` as 2·sigmoid(2·pre) − 1 (``pre`` is overwritten): the same
-    function to float rounding, and on the CPU about twice as fast as torch.tanh."""
-    torch.sigmoid(pre.mul_(2.0), out=out)
-    return out.mul_(2.0).sub_(1.0)
+def _members(x: torch.Tensor, members: int) -> torch.Tensor:
+    """(members, B, F): ``x`` itself, or (B, F) that every member reads, without a copy."""
+    return x if x.dim() == 3 else x.expand(members, *x.shape)
+
+
+def _tanh_(pre: torch.Tensor, twice_bias: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """tanh(pre + bias) into ``out`` as 2·sigmoid(2·pre + 2·bias) − 1 (``pre`` is overwritten):
+    the same function to float rounding, and on the CPU about twice as fast as torch.tanh."""
+    torch.sigmoid(torch.add(twice_bias, pre, alpha=2.0, out=pre), out=out)
+    return torch.add(_MINUS_ONE, out, alpha=2.0, out=out)
+
+
+_MINUS_ONE = torch.tensor(-1.0)  # a CPU scalar, which tensors of any device and dtype take
 
 
 class _ElmanRecurrence(torch.autograd.Function):
@@ -292,13 +311,15 @@ class _ElmanRecurrence(torch.autograd.Function):
         (members, 1, H). Returns h_T (members, B, H)."""
         members, (steps, batch, _) = input_weight.shape[0], frames.shape
         flat = frames.reshape(steps * batch, -1)
-        pre = torch.baddbmm(bias, flat.expand(members, *flat.shape), input_weight)
+        # the bias joins each step's activation: a bias added to the projection of all
+        # frames would be one more pass over all of them
+        pre = torch.bmm(flat.expand(members, *flat.shape), input_weight)
         pre = pre.view(members, steps, batch, -1)
-        hidden = torch.empty_like(pre)
+        hidden, twice_bias = torch.empty_like(pre), 2.0 * bias
         for step in range(steps):
             if step:
                 pre[:, step].baddbmm_(hidden[:, step - 1], hidden_weight)
-            _tanh_(pre[:, step], out=hidden[:, step])
+            _tanh_(pre[:, step], twice_bias, out=hidden[:, step])
         ctx.save_for_backward(flat, input_weight, hidden_weight, hidden)
         return hidden[:, -1]
 
@@ -433,29 +454,47 @@ class CriticEnsemble(nn.Module):
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
         """Q (members, B) from the features and the action; dropout masks from ``generator``."""
-        members = self.num_critics
-        if features.dim() == 2:
-            features = features.expand(members, *features.shape)
-        first = self.linears[0]
-        weight_features, weight_action = first.weight.split(
-            (features.shape[-1], action.shape[-1]), dim=1
-        )
-        # the action's product apart: the actor step differentiates through it alone
-        x = torch.baddbmm(first.bias, features, weight_features)
-        x = torch.baddbmm(x, action.expand(members, *action.shape), weight_action)
+        members, first = self.num_critics, self.linears[0]
+        if first.weight.requires_grad:
+            # the critic step: one product, whose weight gradient is then one tensor (a split
+            # weight's gradient is joined by a copy of the whole layer)
+            if features.dim() == 2:
+                joined = torch.cat((features, action), dim=-1)
+            else:
+                joined = torch.cat((features, action.expand(members, *action.shape)), dim=-1)
+            x = first(joined)
+        else:
+            # the actor step differentiates through the action's product alone
+            weight_features, weight_action = first.weight.split(
+                (features.shape[-1], action.shape[-1]), dim=1
+            )
+            x = torch.baddbmm(first.bias, _members(features, members), weight_features)
+            x = torch.baddbmm(x, _members(action, members), weight_action)
+        dropout = self.dropout if self.training else 0.0
+        if dropout:
+            sizes = [members * x.shape[1] * linear.weight.shape[-1] for linear in self.linears]
+            drops = dropped_positions(sizes, dropout, generator, x.device)
         for index, linear in enumerate(self.linears):
             if index:
                 x = linear(x)
-            if self.training and self.dropout:
-                x = x * dropout_mask(x, self.dropout, generator)
+            if dropout:  # in place: x is a product's output, which its gradient does not need
+                zero_at_(x, drops[index])
+                if not self.layer_norm:
+                    x.mul_(1.0 / (1.0 - dropout))
             if self.layer_norm:
+                # LayerNorm(c·x) with eps is LayerNorm(x) with eps / c²: the dropout's rescaling
+                # by c = 1 / (1 − rate) goes into eps instead of a pass over x
+                eps = LAYER_NORM_EPS * (1.0 - dropout) ** 2
                 x = torch.addcmul(
                     self.norm_shifts[index],
-                    F.layer_norm(x, x.shape[-1:]),
+                    F.layer_norm(x, x.shape[-1:], eps=eps),
                     self.norm_scales[index],
                 )
             x = self.activation(x)
-        return self.head(x).squeeze(-1)
+        # the head's one output as a product and a sum: a batched product of one column is
+        # about three times slower on the CPU, forward and backward
+        q = (x * self.head.weight.transpose(1, 2)).sum(dim=-1)
+        return q + self.head.bias.squeeze(-1)
 
     def forward(
         self, flat: torch.Tensor, action: torch.Tensor, generator: torch.Generator | None = None

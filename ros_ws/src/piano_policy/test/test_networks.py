@@ -13,8 +13,9 @@ from piano_policy.networks import (
     StackedLinear,
     build_actor,
     build_critics,
-    dropout_mask,
+    dropped_positions,
     split,
+    zero_at_,
 )
 
 ENCODERS = ("mlp", "rnn", "gru", "lstm", "attention")
@@ -177,17 +178,58 @@ def test_a_recurrent_ensemble_member_is_torch_s_cell_in_value_and_gradient(cell)
             assert torch.allclose(ours, theirs, atol=1e-10)
 
 
-def test_dropout_masks_drop_each_element_independently_at_the_rate_and_rescale_the_rest():
+def _masks(shapes, rate, generator):
+    sizes = [math.prod(shape) for shape in shapes]
+    positions = dropped_positions(sizes, rate, generator)
+    return [zero_at_(torch.ones(shape), p) / (1 - rate) for shape, p in zip(shapes, positions)]
+
+
+def test_dropout_drops_each_element_independently_at_the_rate():
     generator = torch.Generator().manual_seed(0)
-    masks = torch.stack([dropout_mask(torch.zeros(2, 300), 0.3, generator) for _ in range(4000)])
+    drawn = [_masks([(2, 300), (7,)], 0.3, generator) for _ in range(4000)]
+    masks = torch.stack([torch.cat((first.flatten(), second)) for first, second in drawn])
     assert masks.unique().tolist() == pytest.approx([0.0, 1 / 0.7])
-    dropped = (masks == 0).double().flatten(1)
-    # each position: 4000 Bernoulli(0.3) draws, sd 0.0072; 600 positions stay within 5 sd
+    dropped = (masks == 0).double()
+    # each position: 4000 Bernoulli(0.3) draws, sd 0.0072; 607 positions stay within 5 sd
     assert (dropped.mean(dim=0) - 0.3).abs().max() < 0.036
-    assert torch.corrcoef(dropped[:, :50].T).fill_diagonal_(0).abs().max() < 0.08
-    small = torch.stack([dropout_mask(torch.zeros(256, 256), 0.01, generator) for _ in range(20)])
+    # independent within a tensor and across the tensors drawn together
+    assert torch.corrcoef(dropped[:, 580:].T).fill_diagonal_(0).abs().max() < 0.08
+    small = torch.stack([_masks([(256, 256)] * 3, 0.01, generator)[1] for _ in range(20)])
     assert (small == 0).double().mean().item() == pytest.approx(0.01, rel=0.05)
     assert small.mean().item() == pytest.approx(1.0, abs=0.002)
+
+
+@pytest.mark.parametrize("encoder", ["mlp", "rnn"])
+def test_a_training_critic_is_dropout_then_layer_norm_in_value_and_gradient(
+    layout, encoder, small_network, observations
+):
+    """The ensemble folds the dropout's rescaling into LayerNorm's eps and drops in place;
+    each member must still be Linear → Dropout (masks of the same draws) → LayerNorm (torch's
+    own) → ReLU."""
+    network = small_network(encoder, critic_dropout=0.1)
+    critics = build_critics(layout, network, 4, 2, torch.Generator().manual_seed(0)).double()
+    critics.train()
+    obs = torch.as_tensor(observations(layout, 8, 0), dtype=torch.float64)
+    action = torch.rand(8, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    action.requires_grad_(True)
+    ours = critics(obs, action, torch.Generator().manual_seed(2))
+    (grad_ours,) = torch.autograd.grad(ours.sum(), action)
+
+    shapes = [(2, 8, linear.weight.shape[-1]) for linear in critics.linears]
+    masks = _masks(shapes, 0.1, torch.Generator().manual_seed(2))
+    features = critics.features(obs)
+    if features.dim() == 2:
+        features = features.expand(2, *features.shape)
+    x = torch.cat((features, action.expand(2, *action.shape)), dim=-1)
+    for index, linear in enumerate(critics.linears):
+        x = linear(x)
+        x = x * masks[index].double()
+        norm = torch.nn.functional.layer_norm(x, x.shape[-1:])
+        x = torch.relu(norm * critics.norm_scales[index] + critics.norm_shifts[index])
+    theirs = critics.head(x).squeeze(-1)
+    (grad_theirs,) = torch.autograd.grad(theirs.sum(), action)
+    assert torch.allclose(ours, theirs, atol=1e-12)
+    assert torch.allclose(grad_ours, grad_theirs, atol=1e-12)
 
 
 def test_the_actor_s_elman_encoder_on_a_batch_is_torch_s_rnn_in_value_and_gradient():
