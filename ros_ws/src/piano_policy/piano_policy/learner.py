@@ -209,7 +209,6 @@ class Learner:
         self.sources: list[Source] = []
         self.rng = np.random.default_rng(config.seed)  # replay sampling
         self.lock = threading.Lock()  # the replay: sources write it, updates sample it
-        self.updates = 0
         self.bc_updates = 0
         self.log_means, self.row_means = Means(), Means()
         self.checkpoints = Path(config.out) / "checkpoints"
@@ -304,13 +303,17 @@ class Learner:
             self.bc_updates += 1
         return means.pop()
 
+    @property
+    def updates(self) -> int:
+        """The DroQ updates done: the agent's own count (its ``actor_delay`` clock)."""
+        return self.agent.updates
+
     def learn(self, count: int = 1) -> bool:
         """``count`` DroQ updates; returns whether they crossed a ``checkpoint_interval`` (the
         driver then saves, once its own state is that of the same moment)."""
         before = self.updates
         for _ in range(count):
             info = self.agent.update(*self.sample_utd())
-            self.updates += 1
             self.log_means.add(info)
             self.row_means.add(info)
         interval = self.config.checkpoint_interval
@@ -345,7 +348,6 @@ class Learner:
             "agent": self.agent.state_dict(),
             "rng": self.rng.bit_generator.state,
             "replay": replay_name,
-            "updates": self.updates,
             "bc_updates": self.bc_updates,
             "log_means": self.log_means.state(),
             "row_means": self.row_means.state(),
@@ -362,6 +364,7 @@ class Learner:
         state = payload["training"]
         checkpoint.load_weights(self.agent.actor, payload["actor"], path, "actor")
         agent = dict(state["agent"])
+        agent.setdefault("updates", state.get("updates", 0))  # older: the learner kept the count
         if "generator" in agent:
             agent["generator"] = portable_generator_state(
                 self.agent.generator, agent["generator"], "update"
@@ -375,7 +378,6 @@ class Learner:
         except ReplayError as error:
             raise CheckpointError(f"{path}: {error}") from None
         self.rng.bit_generator.state = state["rng"]
-        self.updates = state["updates"]
         self.bc_updates = state["bc_updates"]
         self.log_means.restore(state["log_means"], self.device)
         self.row_means.restore(state["row_means"], self.device)

@@ -146,10 +146,10 @@ def test_the_limiter_counts_every_transition_stored_not_what_a_full_replay_keeps
     holds = []
     limiter = RateLimiter(samples_per_insert=1, warmup=0, tolerance=4)
     worker = LearnerWorker(learner, log=print, live=True, limiter=limiter, on_hold=holds.append)
-    learner.updates = len(learner.replay)  # caught up with what the replay holds, not the inserts
+    learner.agent.updates = len(learner.replay)  # caught up with the replay, not the inserts
     worker.observe()
     assert holds == [True]
-    learner.updates = 2 * steps
+    learner.agent.updates = 2 * steps
     worker.observe()
     assert holds == [True, False]
 
