@@ -2,14 +2,12 @@
 # gamma 0.99 hurt, and 0.69 against 0.84 -- on Twinkle Twinkle (the right hand's 8 s piece),
 # {mlp, rnn} x gamma {0.69, 0.84, 0.99} x 3 seeds = 18 trials of 20,000 steps each.
 #
-# Hardware: one 2-core machine (no GPU), about 6 CPU-hours in all (about 3 h of wall time with
-# two trials at once). How it was sized: a short run of each encoder with these networks
-# (64 x 64, an RNN of 64, batch 128, one torch thread, two runs at once on the 2 cores) ran
-# 19-28 steps/s (mlp) and 12-34 steps/s (rnn) past the warm-up; at about 20 steps/s a trial's
-# 20,000 steps take about 17 min, 18 trials about 5 CPU-hours, plus one evaluation episode
-# every 1,000 steps. The networks are narrower than the seed's (256) so that the curves can
-# move within that budget; the losses separate by gamma from the first updates, the returns
-# may not at this length -- the report's intervals say which.
+# Hardware: one 2-core machine (no GPU). Measured: 2.9 CPU-hours of trial time in all, 1 h 42 min
+# of wall time with two trials at once beside other work (mlp trials 4.5-14 min, rnn 6-20 min).
+# It was sized from a short run of each encoder with these networks (64 x 64, an RNN of 64,
+# batch 128, one torch thread): 12-34 steps/s per trial past the warm-up, two at once. The
+# networks are narrower than the seed's (256) so that the curves can move within that budget.
+# Results, with the verdicts: docs/results.md.
 # Command:
 #   ros2 run piano_policy sweep sweeps/cpu_seed_question.yaml --max-parallel 2
 #   ros2 run piano_policy report runs/sweeps/cpu_seed_question

@@ -48,6 +48,8 @@ class Measures:
     (the area under its curve, a measure of how fast it rose), "column:max" its best"""
     improvement: tuple[str, ...]
     """the final scores compared by probability of improvement"""
+    log_scale: frozenset[str] = frozenset()
+    """the panels (metrics.csv columns) drawn on a log y axis"""
 
 
 MEASURES = {
@@ -56,7 +58,7 @@ MEASURES = {
         x_label="environment steps",
         panels=(
             ("train_episode_return", "episode return (training)"),
-            ("critic_loss", "critic loss"),
+            ("critic_loss", "critic loss (log scale)"),
             ("actor_loss", "policy loss"),
             ("key_f1", "key F1 (evaluation)"),
         ),
@@ -70,6 +72,9 @@ MEASURES = {
             ("policy loss", "actor_loss"),
         ),
         improvement=("key F1", "eval return", "mean eval return over evaluations"),
+        # it falls by three orders of magnitude in the first updates, which would flatten the
+        # rest of its curve on a linear axis
+        log_scale=frozenset({"critic_loss"}),
     ),
     "distill": Measures(  # one evaluation per DAgger round, after its training
         x="labels",
@@ -286,6 +291,8 @@ def _plot(path: Path, configurations, curves, measures: Measures) -> None:
             axis.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
         axis.set_title(title)
         axis.set_xlabel(measures.x_label)
+        if metric in measures.log_scale:
+            axis.set_yscale("log")
         axis.grid(alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
     for axis in axes[1:]:  # a panel the first lacks (no training return yet) still has a legend
