@@ -95,6 +95,7 @@ MEASURES = {
         improvement=("key F1", "best key F1 over rounds", "mean key F1 over rounds"),
     ),
 }
+MEASURES["refine"] = MEASURES["train"]  # refine trials are train runs from a given actor
 CONFIDENCE = 0.95
 FEW_SEEDS = 3  # below it, report.md says that the intervals say little
 

@@ -2,7 +2,7 @@
 
 A sweep file names the kind of trial, its base configuration, the axes and the budget::
 
-    kind: train                   # a key of KINDS: train or distill
+    kind: train                   # a key of KINDS: train, refine or distill
     base:                         # fields of the kind's config (its flag names)
       piece: twinkle
       eval_interval: 10000
@@ -17,8 +17,8 @@ Fields are named as the kind's command line names them (``gamma``, ``encoder``; 
 configs' fields by their own names) or by their dotted path (``droq.gamma``). The sweep directory
 (``--out``, by default ``runs/sweeps/<file stem>``) holds ``sweep.json`` (the sweep and its
 trials) and ``trials/<name>/`` per trial: the kind's own output (``config.json``,
-``metrics.csv`` and, for train, ``checkpoints/``; for distill, ``rounds/`` and ``state.pt``),
-``trial.log`` (what the trial printed) and, once it ended,
+``metrics.csv`` and, for train and refine, ``checkpoints/``; for distill, ``rounds/`` and
+``state.pt``), ``trial.log`` (what the trial printed) and, once it ended,
 ``status.json`` (``done``, or ``failed`` with the error). ``--resume`` runs only the trials
 without a ``done`` status; a killed trial goes on from its checkpoint (a distill trial from
 its last finished round).
@@ -71,6 +71,8 @@ class Kind:
 
     config: type
     run: Callable[[typing.Any], None]
+    required: tuple[str, ...] = ()
+    """fields the sweep file must set (in base or axes)"""
 
 
 def run_train(config: TrainConfig) -> None:
@@ -102,6 +104,9 @@ def run_distill(trial: DistillTrial) -> None:
 
 KINDS: dict[str, Kind] = {
     "train": Kind(TrainConfig, run_train),
+    # DroQ from a distilled actor: train with its initial_actor (and, as wanted, the
+    # demonstrations and a behaviour-cloning weight)
+    "refine": Kind(TrainConfig, run_train, required=("initial_actor",)),
     "distill": Kind(DistillTrial, run_distill),
 }
 
@@ -173,6 +178,9 @@ class Sweep:
                 if key == "axes" and (not isinstance(value, list) or not value):
                     raise SweepError(f"{path}: axes: {name} needs a non-empty list of values")
                 resolved[key][paths[name]] = value
+        for name in KINDS[kind].required:
+            if not any(paths[name] in resolved[key] for key in ("base", "axes")):
+                raise SweepError(f"{path}: a {kind} sweep sets {name} (in base or axes)")
         return cls(spec.get("name", path.stem), kind, **resolved, resources=resources)
 
     def trials(self) -> list[Trial]:

@@ -51,6 +51,7 @@ from piano_policy.envs import (
 from piano_policy.layout import GOAL, LayoutError
 from piano_policy.learner import Learner, LearnerConfig, portable_generator_state
 from piano_policy.networks import NetworkConfig
+from piano_policy.policy import Policy
 from piano_policy.replay import ReplayBuffer, ReplayError, Transitions
 from piano_policy.residual import Residual, search_offsets, zero_correction
 
@@ -119,6 +120,10 @@ class TrainConfig(LearnerConfig):
     """continue the run in --out from its last checkpoint"""
     threads: int = 0
     """CPU threads of torch (0: torch's default); 1 is fastest on a shared or small CPU"""
+    initial_actor: str = ""
+    """an actor checkpoint (.pt) a fresh run starts from instead of random weights (refining a
+    distilled student); its observation layout, architecture and action size must be the
+    run's"""
     residual_scale: float = 0.0
     """> 0: a residual player: the network's action corrects the piano expert's command by up
     to this many canonical units, from a zero mean head (it starts at the expert's F1); 0: the
@@ -216,8 +221,29 @@ class Trainer:
     def start(self) -> None:
         """Begins a fresh run: writes config.json, clones the demonstrations, resets every env."""
         self._write_config()
+        if self.config.initial_actor:
+            self._load_initial_actor()
         self.learner.pretrain()
         self._rebuild_episodes()
+
+    def _load_initial_actor(self) -> None:
+        """The weights of ``initial_actor`` into the agent's actor (its optimizer starts fresh).
+
+        Raises:
+            CheckpointError: unreadable, or another layout, architecture or action size, or a
+                residual actor for a plain run (or the reverse).
+        """
+        path, ours = self.config.initial_actor, self.learner.agent.policy
+        theirs = Policy.from_checkpoint(
+            path, ours.layout, self.config.network, self.device, self.envs.action_dim
+        )
+        if (theirs.residual is None) != (ours.residual is None):
+            kinds = {True: "a plain", False: "a residual"}
+            raise CheckpointError(
+                f"{path} is {kinds[theirs.residual is None]} actor, but this run trains "
+                f"{kinds[ours.residual is None]} one"
+            )
+        ours.actor.load_state_dict(theirs.actor.state_dict())
 
     def resume(self, payload: dict) -> None:
         """Restores a training checkpoint and rebuilds the episodes in progress."""

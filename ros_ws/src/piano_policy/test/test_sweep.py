@@ -181,9 +181,19 @@ def test_unknown_fields_and_keys_are_refused_naming_them(tmp_path):
         SweepError, match=r"unknown train field 'utd_ration' \(did you mean utd_ratio"
     ):
         Sweep.load(typo)
-    typo.write_text("kind: refine\n")
-    with pytest.raises(SweepError, match="unknown kind 'refine' \\(known: train, distill\\)"):
+    typo.write_text("kind: refit\n")
+    with pytest.raises(
+        SweepError, match="unknown kind 'refit' \\(known: train, refine, distill\\)"
+    ):
         Sweep.load(typo)
+    typo.write_text("kind: refine\nbase: {piece: twinkle}\n")
+    with pytest.raises(SweepError, match="a refine sweep sets initial_actor"):
+        Sweep.load(typo)
+    typo.write_text("kind: refine\naxes: {initial_actor: [a.pt, b.pt]}\n")
+    assert [t.name for t in Sweep.load(typo).trials()] == [
+        "initial_actor-a.pt",
+        "initial_actor-b.pt",
+    ]
     typo.write_text("kind: train\naxis: {seed: [0]}\n")
     with pytest.raises(SweepError, match="unknown sweep keys axis"):
         Sweep.load(typo)

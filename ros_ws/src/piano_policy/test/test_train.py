@@ -75,6 +75,7 @@ def test_every_config_field_is_a_flag_with_its_docstring_and_default(capsys):
                 continue
             assert docs.get(field.name), f"{cls.__name__}.{field.name} has no docstring"
             shown = " ".join(map(str, value)) if isinstance(value, tuple) else str(value)
+            shown = "''" if value == "" else shown  # tyro quotes an empty string
             assert "--" + field.name.replace("_", "-") in text
             assert f"{' '.join(docs[field.name].split())} (default: {shown})" in text
     assert "--no-resume" in text and "{mlp,rnn,gru,lstm,attention}" in text
@@ -226,3 +227,31 @@ def test_a_run_saved_on_another_kind_of_device_resumes_here(tmp_path):
     with pytest.warns(UserWarning, match="saved on another kind of device"):
         assert main(["--out", str(out), "--resume", "--steps", "80", "--device", "cpu"]) == 0
     assert checkpoint.load(last)["training"]["step"] == 80
+
+
+def test_a_fresh_run_starts_from_its_initial_actor_and_refuses_one_that_does_not_fit(
+    tmp_path, capsys
+):
+    from piano_policy.layout import ObservationLayout
+    from piano_policy.train import Trainer
+
+    layout = ObservationLayout((("observation", 3),))  # Pendulum-v1's
+    network = NetworkConfig(encoder="mlp", hidden_dims=(32, 32), recurrent_size=32)
+    student = tmp_path / "student.pt"
+    Policy.fresh(layout, network, seed=7, action_dim=1).save(student)
+    config, _ = parse_config(
+        [*PENDULUM, "--initial-actor", str(student), "--out", str(tmp_path / "a")]
+    )
+    trainer = Trainer(config)
+    try:
+        trainer.start()
+        saved = Policy.from_checkpoint(student).actor.state_dict()
+        ours = trainer.learner.agent.actor.state_dict()
+        assert all(torch.equal(ours[name], saved[name]) for name in saved)
+    finally:
+        trainer.close()
+    wide = tmp_path / "wide.pt"
+    Policy.fresh(layout, dataclasses.replace(network, hidden_dims=(64, 64)), 7, 1).save(wide)
+    assert main([*PENDULUM, "--initial-actor", str(wide), "--out", str(tmp_path / "b")]) == 2
+    error = capsys.readouterr().err
+    assert f"train: error: {wide} has another architecture: hidden_dims=(64, 64)" in error
