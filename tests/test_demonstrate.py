@@ -5,6 +5,7 @@ import json
 from mcap.reader import make_reader
 
 from piano_eval.evaluation import summary_line
+from piano_graph.performance import graph_topics
 
 
 def test_a_demonstration_is_a_bag_of_the_experts_performance(graph, tmp_path, twinkle_opening):
@@ -19,11 +20,10 @@ def test_a_demonstration_is_a_bag_of_the_experts_performance(graph, tmp_path, tw
     assert f"demonstrate: {summary_line(report)}" in result.stdout
     [mcap_file] = (out / "bag").glob("*.mcap")
     with open(mcap_file, "rb") as stream:
-        commands = [
-            message
-            for _schema, channel, message in make_reader(stream).iter_messages()
-            if channel.topic == "/piano/command"
-        ]
+        messages = [(channel.topic, m) for _s, channel, m in make_reader(stream).iter_messages()]
+    # every stream, however late the recorder found it (the graph waits for it to)
+    assert set(graph_topics("/")) <= {topic for topic, _ in messages}
+    commands = [message for topic, message in messages if topic == "/piano/command"]
     assert len(commands) == steps  # one command answered per step
 
     again = graph.run(

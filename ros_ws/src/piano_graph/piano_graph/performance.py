@@ -2,19 +2,21 @@
 
 ``./scripts/play`` and the expert's demonstration recorder run the same graph this way: the
 recorder first (so the bag holds the first message on), then the rest of the launch file's
-nodes, until the evaluator has written its report; then every node is stopped (SIGINT, as
-Ctrl-C) and the bag is closed. Free of rclpy: the nodes are processes.
+nodes, until the evaluator has written its report and the recorder records every stream of
+the graph; then every node is stopped (SIGINT, as Ctrl-C) and the bag is closed. Free of
+rclpy: the nodes are processes.
 """
 
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from piano_graph import launch_file
+from piano_graph import launch_file, topics
 from piano_graph.processes import LoggedProcess
 
 PERFORMANCE_LAUNCH = ("piano_graph", "performance.launch.yaml")
 _RECORDER = ("piano_eval", "record")
+RECORDER_TIMEOUT = 60.0  # s for the recorder to find a stream the graph already published
 
 
 class PerformanceError(RuntimeError):
@@ -59,13 +61,14 @@ def perform(
         raise PerformanceError(
             f"not built: {', '.join(missing)} (./scripts/setup builds the workspace)"
         )
-    launched = []
+    launched, recorder = [], None
     try:
         for node in nodes:
             announce(f"{node.label}: ros2 run {node.package} {node.executable}")
             process = LoggedProcess(node.command(), out / f"{node.label}.log", name=node.label)
             launched.append(process)
             if (node.package, node.executable) == _RECORDER:
+                recorder = process
                 wait_for(
                     lambda: "recording" in process.output or bag.exists(),
                     launched,
@@ -73,6 +76,17 @@ def perform(
                     "recorder",
                 )
         wait_for(report.exists, launched, timeout, "report from the evaluator")
+        if recorder is not None:
+            # The recorder subscribes to a topic once discovery shows it, which on a loaded
+            # machine can come after a short episode ended; the step streams keep their
+            # history for a late listener, so the graph stays up until it has them all.
+            streams = graph_topics(arguments.get("namespace", "/"))
+            wait_for(
+                lambda: all(f"recording {t} (" in recorder.output for t in streams),
+                launched,
+                RECORDER_TIMEOUT,
+                f"recording of all of {', '.join(streams)}",
+            )
     except PerformanceError as error:
         logs = ", ".join(str(p.log_path) for p in launched)
         raise PerformanceError(f"{error} (logs: {logs})") from None
@@ -80,3 +94,9 @@ def perform(
         for process in reversed(launched):
             process.stop()
     return bag, report
+
+
+def graph_topics(namespace: str) -> list[str]:
+    """The topics of the performance graph's streams when it runs under ``namespace``."""
+    topic_namespace = namespace.rstrip("/") + "/" + topics.NAMESPACE
+    return [topics.full_name(stream, topic_namespace) for stream in topics.TYPES]
