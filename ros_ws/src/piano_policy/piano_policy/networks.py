@@ -313,7 +313,7 @@ class _ElmanRecurrence(torch.autograd.Function):
         flat = frames.reshape(steps * batch, -1)
         # the bias joins each step's activation: a bias added to the projection of all
         # frames would be one more pass over all of them
-        pre = torch.bmm(flat.expand(members, *flat.shape), input_weight)
+        pre = torch.bmm(_members(flat, members), input_weight)
         pre = pre.view(members, steps, batch, -1)
         hidden, twice_bias = torch.empty_like(pre), 2.0 * bias
         for step in range(steps):
@@ -336,7 +336,7 @@ class _ElmanRecurrence(torch.autograd.Function):
                 carried = torch.bmm(grads[:, step], hidden_weight.transpose(1, 2))
         grad_bias = grads.sum(dim=(1, 2)).unsqueeze(1)
         grads_flat = grads.view(members, steps * batch, size)
-        grad_input = torch.bmm(flat.T.expand(members, *flat.T.shape), grads_flat)
+        grad_input = torch.bmm(_members(flat.T, members), grads_flat)
         previous = hidden[:, :-1].reshape(members, (steps - 1) * batch, size)
         grad_hidden = torch.bmm(previous.transpose(1, 2), grads[:, 1:].reshape_as(previous))
         return None, grad_input, grad_bias, grad_hidden
@@ -368,7 +368,7 @@ class RecurrentEnsemble(nn.Module):
                 frames.transpose(0, 1), self.input.weight, bias, self.hidden.weight
             )
         time_major = frames.transpose(0, 1).reshape(steps * batch, -1)
-        time_major = time_major.expand(self.hidden.weight.shape[0], *time_major.shape)
+        time_major = _members(time_major, self.hidden.weight.shape[0])
         projected = torch.baddbmm(bias, time_major, self.input.weight).unflatten(1, (steps, batch))
         hidden = cell = None
         for x in projected.unbind(1):
@@ -442,7 +442,7 @@ class CriticEnsemble(nn.Module):
         if self.recurrent is not None:
             frames, static = split(self.layout, flat)
             hidden = self.recurrent(frames)
-            return torch.cat((hidden, static.expand(self.num_critics, *static.shape)), dim=-1)
+            return torch.cat((hidden, _members(static, self.num_critics)), dim=-1)
         if self.attention is not None:
             return torch.stack([encoder(flat) for encoder in self.attention])
         return flat
@@ -458,11 +458,9 @@ class CriticEnsemble(nn.Module):
         if first.weight.requires_grad:
             # the critic step: one product, whose weight gradient is then one tensor (a split
             # weight's gradient is joined by a copy of the whole layer)
-            if features.dim() == 2:
-                joined = torch.cat((features, action), dim=-1)
-            else:
-                joined = torch.cat((features, action.expand(members, *action.shape)), dim=-1)
-            x = first(joined)
+            if features.dim() == 3:
+                action = _members(action, members)
+            x = first(torch.cat((features, action), dim=-1))
         else:
             # the actor step differentiates through the action's product alone
             weight_features, weight_action = first.weight.split(
