@@ -23,6 +23,7 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
+            "assess = piano_policy.assess:main",
             "distill = piano_policy.distill:main",
             "learner_node = piano_policy.learner_node:main",
             "plot = piano_policy.plot:main",

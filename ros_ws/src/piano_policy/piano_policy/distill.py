@@ -33,7 +33,14 @@ last finished round: its labels (``data/round_NN.npz``), weights and statistics 
 ``state.pt``, and each round's random numbers come from (seed, round) alone, so a resumed run
 ends as the uninterrupted one.
 
+A generalist run names a folder of pieces as its piece (``ros2 run piano_score pieces``
+writes one): each episode plays the next of its pieces in an order drawn from the seed, and
+each round's evaluation is the mean over ``evaluation_pieces`` of them, spread over the list
+(training pieces: held-out music is judged elsewhere). The notes the teacher cannot finger
+are left out of its labels and counted in ``metrics.csv`` (``skipped_notes``).
+
     ros2 run piano_policy distill --piece twinkle --encoder rnn --out runs/distill_twinkle
+    ros2 run piano_policy distill --piece runs/pieces/train --out runs/generalist
 """
 
 import argparse
@@ -62,6 +69,7 @@ from piano_policy.networks import Actor, NetworkConfig
 from piano_policy.policy import Policy
 from piano_policy.residual import ExpertBase, episode_trajectory, search_offsets
 from piano_policy.transitions import to_canonical
+from piano_score.pieces_cli import MANIFEST
 
 JOINT_PARTS = ("lh_shadow_hand/joints_pos", "rh_shadow_hand/joints_pos")
 MIN_JOINT_STD = 0.01  # rad or m: a joint the teacher hardly moves is not blown up
@@ -73,6 +81,7 @@ METRICS = (
     "labels",
     "new_labels",
     "beta",
+    "skipped_notes",
     "loss",
     *SCORE_NAMES,
     "collect_s",
@@ -82,12 +91,19 @@ METRICS = (
 )
 
 
+COUNTS = ("rounds", "episodes_per_round", "updates_per_round", "batch_size", "evaluation_pieces")
+"""the settings that count something, each >= 1"""
+
+
 @dataclass(frozen=True)
 class DistillConfig:
     """The settings of a distillation run (saved with it; a resume must use the same)."""
 
     piece: str = "twinkle"
-    """the piece (a name of piano_score.music)"""
+    """the piece (a name or file of piano_score.music), or a directory written by
+    ``ros2 run piano_score pieces``: a generalist run over all the pieces its pieces.json lists"""
+    evaluation_pieces: int = 4
+    """a generalist run's evaluation plays this many of its pieces, spread evenly over the list"""
     network: NetworkConfig = field(default_factory=NetworkConfig)
     """the student's architecture"""
     rounds: int = 8
@@ -113,7 +129,7 @@ class DistillConfig:
     seed: int = 0
 
     def __post_init__(self):
-        for name in ("rounds", "episodes_per_round", "updates_per_round", "batch_size"):
+        for name in COUNTS:
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not self.noise or min(self.noise) < 0:
@@ -305,6 +321,40 @@ def evaluate(env, policy: Policy) -> dict:
     return play_episode(env, NetworkPlayer(policy, env), seed=0).scores()
 
 
+def mean_scores(scores: list[dict]) -> dict:
+    """Each score's mean over episodes; a pedal score only over the pieces that have one
+    (None where none has)."""
+    means = {}
+    for name in SCORE_NAMES:
+        values = [s[name] for s in scores if s[name] is not None]
+        means[name] = float(np.mean(values)) if values else None
+    return means
+
+
+def pieces_of(piece: str) -> list[str]:
+    """The pieces a run trains on: ``piece`` itself, or the MIDI files that the pieces.json of
+    the directory ``piece`` lists (as ``ros2 run piano_score pieces`` writes them)."""
+    directory = Path(piece)
+    if not directory.is_dir():
+        return [piece]
+    listing = directory / MANIFEST
+    try:
+        entries = json.loads(listing.read_text())["pieces"]
+        files = [str(directory / entry["file"]) for entry in entries]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ConfigError(f"{directory} is not a folder of pieces ({listing}: {error})") from None
+    if not files:
+        raise ConfigError(f"{listing} lists no pieces")
+    return files
+
+
+def evaluation_subset(pieces: list[str], count: int) -> list[str]:
+    """``count`` of ``pieces`` spread evenly over the list (all of them when fewer)."""
+    if len(pieces) <= count:
+        return list(pieces)
+    return [pieces[i * len(pieces) // count] for i in range(count)]
+
+
 class Distiller:
     """A distillation run in ``out``: rounds, their data, checkpoints and metrics.
 
@@ -321,9 +371,10 @@ class Distiller:
     def __init__(self, config: DistillConfig, out: str | Path, resume: bool = False):
         self.config, self.out = config, Path(out)
         self.state_path = self.out / "state.pt"
-        wrapped = make_env(PIANO, config.piece, parse_options(config.env_options), config.seed)
-        self.env = wrapped.unwrapped
-        self.layout = wrapped.layout
+        self.pieces = pieces_of(config.piece)
+        self.evaluation = evaluation_subset(self.pieces, config.evaluation_pieces)
+        self._kept: dict[str, tuple] = {}  # the evaluation pieces' envs, built once
+        self.layout = self._piece(self.evaluation[0])[0].layout
         self.policy = Policy.fresh(self.layout, config.network, config.seed)
         self.stats: Statistics | None = None
         self.next_round, self.best_f1 = 0, -1.0
@@ -331,8 +382,26 @@ class Distiller:
             if not resume:
                 raise ConfigError(f"{self.out} already holds a run: pass --resume or a new --out")
             self._load_state()
-        self.teacher = Teacher(self.env, config.piece, config.teacher)
         self.data = [self._load_round(r) for r in range(self.next_round)]
+
+    def _piece(self, piece: str) -> tuple:
+        """The wrapped env of ``piece`` and its teacher (an evaluation piece's are kept)."""
+        found = self._kept.get(piece)
+        if found is None:
+            config = self.config
+            wrapped = make_env(PIANO, piece, parse_options(config.env_options), config.seed)
+            found = (wrapped, Teacher(wrapped.unwrapped, piece, config.teacher))
+            if piece in self.evaluation:
+                self._kept[piece] = found
+        return found
+
+    def piece_of(self, round_index: int, episode: int) -> str:
+        """The piece an episode plays: a generalist's pieces in a seeded order, in turn."""
+        order = np.random.default_rng(round_seed(self.config.seed, 0, 2)).permutation(
+            len(self.pieces)
+        )
+        turn = round_index * self.config.episodes_per_round + episode
+        return self.pieces[order[turn % len(self.pieces)]]
 
     def run(self, progress: bool = True) -> list[dict]:
         """Plays the remaining rounds; returns all rounds' metrics rows."""
@@ -357,10 +426,12 @@ class Distiller:
         rng = np.random.default_rng(round_seed(config.seed, index, 0))
         student = None if index == 0 else folded_policy(self.policy, self.stats)
         beta = config.beta_of(index)
-        recorded = [
-            record_episode(self.env, self.teacher, student, config.noise_of(e), beta, rng)
-            for e in range(config.episodes_per_round)
-        ]
+        recorded, skipped = [], 0
+        for episode in range(config.episodes_per_round):
+            wrapped, teacher = self._piece(self.piece_of(index, episode))
+            noise = config.noise_of(episode)
+            recorded.append(record_episode(wrapped.unwrapped, teacher, student, noise, beta, rng))
+            skipped += teacher.skipped_notes
         obs = np.concatenate([o for o, _ in recorded])
         labels = np.concatenate([a for _, a in recorded])
         self._save_round(index, obs, labels)
@@ -375,7 +446,9 @@ class Distiller:
         )
         trained = time.perf_counter()
         student = folded_policy(self.policy, self.stats)
-        scores = evaluate(self.env, student)
+        scores = mean_scores(
+            [evaluate(self._piece(piece)[0].unwrapped, student) for piece in self.evaluation]
+        )
         evaluated = time.perf_counter()
         student.save(self.out / "rounds" / f"round_{index:02d}.pt")
         if scores["key_f1"] > self.best_f1:
@@ -386,6 +459,7 @@ class Distiller:
             "labels": len(all_obs),
             "new_labels": len(obs),
             "beta": beta,
+            "skipped_notes": skipped,
             "loss": loss,
             **scores,
             "collect_s": collected - started,
@@ -438,6 +512,7 @@ class Distiller:
         state = {
             "format": STATE_FORMAT,
             "config": to_dict(self.config),
+            "pieces": self.pieces,
             "next_round": self.next_round,
             "best_f1": self.best_f1,
             "actor": self.policy.actor.state_dict(),
@@ -460,6 +535,8 @@ class Distiller:
                 if f.name != "rounds" and getattr(saved, f.name) != getattr(self.config, f.name)
             )
             raise ConfigError(f"cannot resume a run of other settings: {differences}")
+        if state.get("pieces", self.pieces) != self.pieces:
+            raise ConfigError(f"cannot resume: the pieces in {self.config.piece} have changed")
         self.policy.actor.load_state_dict(state["actor"])
         self.stats = Statistics(**state["stats"])
         self.next_round, self.best_f1 = state["next_round"], state["best_f1"]
@@ -479,13 +556,17 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool]:
     """The run's config, directory and resume flag from the command line."""
     defaults = DistillConfig()
     parser = argparse.ArgumentParser(prog="distill", description=__doc__.splitlines()[0])
-    parser.add_argument("--piece", default=defaults.piece)
+    parser.add_argument(
+        "--piece",
+        default=defaults.piece,
+        help="a piece, or a folder written by `ros2 run piano_score pieces` (a generalist)",
+    )
     parser.add_argument(
         "--encoder",
         default=defaults.network.encoder,
         choices=("mlp", "rnn", "gru", "lstm", "attention"),
     )
-    for name in ("rounds", "episodes_per_round", "updates_per_round", "batch_size", "seed"):
+    for name in (*COUNTS, "seed"):
         parser.add_argument(
             "--" + name.replace("_", "-"), type=int, default=getattr(defaults, name)
         )
@@ -501,6 +582,7 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool]:
     config = DistillConfig(
         piece=args.piece,
         network=NetworkConfig(encoder=args.encoder),
+        evaluation_pieces=args.evaluation_pieces,
         rounds=args.rounds,
         episodes_per_round=args.episodes_per_round,
         noise=tuple(args.noise),

@@ -1,6 +1,7 @@
 """DAgger distillation of the expert: labels, aggregation, checkpoints and resume, on Twinkle."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,12 +15,17 @@ from piano_policy.distill import (
     Teacher,
     folded_policy,
     main,
+    pieces_of,
     record_episode,
     to_canonical,
 )
 from piano_policy.envs import PIANO, make_env
 from piano_policy.policy import Policy
+from piano_score.etudes import etude
 from piano_score.music import load_score
+from piano_score.notes import Note
+from piano_score.pieces_cli import Entry, write_pieces
+from piano_score.score import Score
 
 torch.set_num_threads(1)
 
@@ -152,3 +158,38 @@ def test_the_command_line_refuses_bad_settings_in_one_line(tmp_path, capsys):
         assert error.startswith("distill: error: ") and reason in error
         assert len(error.strip().splitlines()) == 1
     assert not (tmp_path / "run" / "state.pt").exists()
+
+
+def test_a_generalist_run_plays_every_piece_of_a_folder_and_counts_the_notes_skipped(
+    small_network, tmp_path
+):
+    # a right-hand cluster of seven keys: the planner fingers five of them
+    cluster = Score(tuple(Note(60 + i, 0.5, 1.5, 80, "right") for i in range(7)), name="cluster")
+    pieces = [etude("scale", 3), cluster, etude("melody", 4)]
+    write_pieces([Entry(score, "etude") for score in pieces], [], tmp_path / "pieces")
+    config = tiny_config(
+        small_network,
+        "mlp",
+        piece=str(tmp_path / "pieces"),
+        rounds=1,
+        episodes_per_round=3,
+        evaluation_pieces=2,
+    )
+    distiller = Distiller(config, tmp_path / "run")
+    played = [distiller.piece_of(0, episode) for episode in range(3)]
+    assert sorted(Path(p).stem for p in played) == sorted(s.name for s in pieces)
+    assert len(distiller.evaluation) == 2 and set(distiller.evaluation) < set(played)
+    row = distiller.run(progress=False)[0]
+    envs = {p: make_env(PIANO, p, {}, seed=0).unwrapped for p in played}
+    assert int(row["labels"]) == sum(env.num_steps for env in envs.values())
+    cluster_file = str(tmp_path / "pieces" / "cluster.mid")
+    skipped = Teacher(envs[cluster_file], cluster_file, "plan").skipped_notes
+    assert skipped == 2 and int(row["skipped_notes"]) == skipped
+    assert 0.0 <= float(row["key_f1"]) <= 1.0
+
+
+def test_a_folder_without_its_listing_is_refused(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="is not a folder of pieces"):
+        pieces_of(str(tmp_path / "empty"))
+    assert pieces_of("twinkle") == ["twinkle"]
