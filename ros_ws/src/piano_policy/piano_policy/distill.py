@@ -65,6 +65,7 @@ from piano_policy import checkpoint
 from piano_policy.config import ConfigError, from_dict, to_dict
 from piano_policy.envs import PIANO, EnvSpecError, make_env, parse_options
 from piano_policy.layout import GOAL, ObservationLayout
+from piano_policy.learner import DEVICES, resolve_device
 from piano_policy.networks import Actor, NetworkConfig
 from piano_policy.policy import Policy
 from piano_policy.residual import ExpertBase, episode_trajectory, search_offsets
@@ -265,9 +266,9 @@ def first_layer(actor: Actor, layout: ObservationLayout) -> tuple[torch.nn.Linea
 
 
 def folded_policy(policy: Policy, stats: Statistics) -> Policy:
-    """A copy of ``policy``, trained on standardised observations, that reads raw ones: the
-    standardisation folded into the first layer that reads the joints."""
-    folded = Policy(policy.layout, policy.network, copy.deepcopy(policy.actor))
+    """A copy of ``policy`` on the CPU, trained on standardised observations, that reads raw
+    ones: the standardisation folded into the first layer that reads the joints."""
+    folded = Policy(policy.layout, policy.network, copy.deepcopy(policy.actor).cpu())
     linear, columns = first_layer(folded.actor, folded.layout)
     joints = joint_columns(policy.layout)
     with torch.no_grad():
@@ -282,8 +283,10 @@ def train_round(
     policy: Policy, obs: torch.Tensor, labels: torch.Tensor, stats: Statistics, config, seed
 ) -> float:
     """``updates_per_round`` Adam steps of the distillation loss on random batches of the
-    aggregate (standardised observations); returns the mean loss of the last tenth."""
-    actor = policy.actor
+    aggregate (standardised observations), on the policy's device (the batches are drawn on
+    the CPU, so every device trains on the same batches); returns the mean loss of the last
+    tenth."""
+    actor, device = policy.actor, policy.device
     actor.train()
     generator = torch.Generator().manual_seed(seed)
     optimizer = torch.optim.Adam(actor.parameters(), lr=config.lr)
@@ -294,14 +297,15 @@ def train_round(
         return FINAL_LR_FRACTION + (1 - FINAL_LR_FRACTION) * cosine
 
     schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, decay)
-    standard = (obs - stats.obs_mean) / stats.obs_std
+    standard = ((obs - stats.obs_mean) / stats.obs_std).to(device)
+    labels, weights = labels.to(device), stats.target_weights.to(device)
     pedal_down = (labels[:, -1] > 0).float()
     losses = []
     for _ in range(steps):
-        batch = torch.randint(len(obs), (config.batch_size,), generator=generator)
+        batch = torch.randint(len(obs), (config.batch_size,), generator=generator).to(device)
         mean, _ = actor(standard[batch])
         error = (torch.tanh(mean[:, :-1]) - labels[batch, :-1]).square()
-        regression = (error * stats.target_weights).mean()
+        regression = (error * weights).mean()
         pedal = F.binary_cross_entropy_with_logits(mean[:, -1], pedal_down[batch])
         loss = regression + pedal
         optimizer.zero_grad(set_to_none=True)
@@ -362,20 +366,26 @@ class Distiller:
         config: the run's settings.
         out: its directory.
         resume: continue after the last finished round of a run already there.
+        device: where the student trains (``auto``: CUDA when there is one); it plays on the
+            CPU, as the policy node runs it.
 
     Raises:
         ConfigError: a run is already in ``out`` (without resume), or another config's.
         EnvSpecError: the piece or an env option cannot make the env.
     """
 
-    def __init__(self, config: DistillConfig, out: str | Path, resume: bool = False):
+    def __init__(
+        self, config: DistillConfig, out: str | Path, resume: bool = False, device: str = "cpu"
+    ):
         self.config, self.out = config, Path(out)
         self.state_path = self.out / "state.pt"
         self.pieces = pieces_of(config.piece)
         self.evaluation = evaluation_subset(self.pieces, config.evaluation_pieces)
         self._kept: dict[str, tuple] = {}  # the evaluation pieces' envs, built once
         self.layout = self._piece(self.evaluation[0])[0].layout
-        self.policy = Policy.fresh(self.layout, config.network, config.seed)
+        self.policy = Policy.fresh(
+            self.layout, config.network, config.seed, device=resolve_device(device)
+        )
         self.stats: Statistics | None = None
         self.next_round, self.best_f1 = 0, -1.0
         if self.state_path.exists():
@@ -552,8 +562,8 @@ def _csv_text(rows: list[dict]) -> str:
     return text.getvalue()
 
 
-def parse_args(argv=None) -> tuple[DistillConfig, Path, bool]:
-    """The run's config, directory and resume flag from the command line."""
+def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
+    """The run's config, directory, resume flag and device from the command line."""
     defaults = DistillConfig()
     parser = argparse.ArgumentParser(prog="distill", description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -578,6 +588,9 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool]:
     parser.add_argument("--env-options", nargs="*", default=[], metavar="KEY=VALUE")
     parser.add_argument("--out", type=Path, required=True, help="the run's directory")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out")
+    parser.add_argument(
+        "--device", choices=DEVICES, default="auto", help="where the student trains"
+    )
     args = parser.parse_args(argv)
     config = DistillConfig(
         piece=args.piece,
@@ -595,15 +608,15 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool]:
         env_options=tuple(args.env_options),
         seed=args.seed,
     )
-    return config, args.out, args.resume
+    return config, args.out, args.resume, args.device
 
 
 def main(argv=None) -> int:
     """Entry point of ``distill``: parses flags, distils, returns the exit status."""
     torch.set_num_threads(1)
     try:
-        config, out, resume = parse_args(argv)
-        distiller = Distiller(config, out, resume)
+        config, out, resume, device = parse_args(argv)
+        distiller = Distiller(config, out, resume, device)
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(json.dumps(to_dict(config), indent=2) + "\n")
         rows = distiller.run()

@@ -96,7 +96,7 @@ class DistillTrial:
 def run_distill(trial: DistillTrial) -> None:
     """A distill trial: goes on after its last finished round when there is one."""
     out = Path(trial.out)
-    distiller = Distiller(trial.distill, out, resume=True)
+    distiller = Distiller(trial.distill, out, resume=True, device="auto")
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(to_dict(trial.distill), indent=2) + "\n")
     distiller.run(progress=False)

@@ -152,6 +152,11 @@ def test_the_command_line_refuses_bad_settings_in_one_line(tmp_path, capsys):
         (["--rounds", "0"], "rounds must be >= 1, got 0"),
         (["--piece", "no_such_piece"], "no_such_piece"),
         (["--noise", "-0.1"], "noise needs one or more scales >= 0"),
+        *(
+            [(["--device", "cuda"], "torch sees no CUDA device")]
+            if not torch.cuda.is_available()
+            else []
+        ),
     ):
         assert main([*bad, "--out", str(tmp_path / "run")]) == 2
         error = capsys.readouterr().err
