@@ -90,9 +90,18 @@ METRICS = (
     "eval_s",
     "cpu_s",
 )
+EVALUATIONS = ("round", "updates", *SCORE_NAMES)
+"""the columns of evaluations.csv: every evaluation of the student, mid-round ones included"""
 
 
-COUNTS = ("rounds", "episodes_per_round", "updates_per_round", "batch_size", "evaluation_pieces")
+COUNTS = (
+    "rounds",
+    "episodes_per_round",
+    "updates_per_round",
+    "batch_size",
+    "evaluation_pieces",
+    "evaluations_per_round",
+)
 """the settings that count something, each >= 1"""
 
 
@@ -105,6 +114,9 @@ class DistillConfig:
     ``ros2 run piano_score pieces``: a generalist run over all the pieces its pieces.json lists"""
     evaluation_pieces: int = 4
     """a generalist run's evaluation plays this many of its pieces, spread evenly over the list"""
+    evaluations_per_round: int = 1
+    """the student is scored after every 1/K of a round's updates (``evaluations.csv``), and
+    ``best.pt`` is the best of all; the round's row in ``metrics.csv`` is its last"""
     network: NetworkConfig = field(default_factory=NetworkConfig)
     """the student's architecture"""
     rounds: int = 8
@@ -268,7 +280,7 @@ def first_layer(actor: Actor, layout: ObservationLayout) -> tuple[torch.nn.Linea
 def folded_policy(policy: Policy, stats: Statistics) -> Policy:
     """A copy of ``policy`` on the CPU, trained on standardised observations, that reads raw
     ones: the standardisation folded into the first layer that reads the joints."""
-    folded = Policy(policy.layout, policy.network, copy.deepcopy(policy.actor).cpu())
+    folded = Policy(policy.layout, policy.network, copy.deepcopy(policy.actor).cpu().eval())
     linear, columns = first_layer(folded.actor, folded.layout)
     joints = joint_columns(policy.layout)
     with torch.no_grad():
@@ -280,12 +292,19 @@ def folded_policy(policy: Policy, stats: Statistics) -> Policy:
 
 
 def train_round(
-    policy: Policy, obs: torch.Tensor, labels: torch.Tensor, stats: Statistics, config, seed
+    policy: Policy,
+    obs: torch.Tensor,
+    labels: torch.Tensor,
+    stats: Statistics,
+    config,
+    seed,
+    midway=None,
 ) -> float:
     """``updates_per_round`` Adam steps of the distillation loss on random batches of the
     aggregate (standardised observations), on the policy's device (the batches are drawn on
     the CPU, so every device trains on the same batches); returns the mean loss of the last
-    tenth."""
+    tenth. ``midway(updates)``, where given, is called after each 1/K of the updates but the
+    last (K = ``config.evaluations_per_round``)."""
     actor, device = policy.actor, policy.device
     actor.train()
     generator = torch.Generator().manual_seed(seed)
@@ -300,8 +319,11 @@ def train_round(
     standard = ((obs - stats.obs_mean) / stats.obs_std).to(device)
     labels, weights = labels.to(device), stats.target_weights.to(device)
     pedal_down = (labels[:, -1] > 0).float()
+    stops = {
+        k * steps // config.evaluations_per_round for k in range(1, config.evaluations_per_round)
+    }
     losses = []
-    for _ in range(steps):
+    for update in range(1, steps + 1):
         batch = torch.randint(len(obs), (config.batch_size,), generator=generator).to(device)
         mean, _ = actor(standard[batch])
         error = (torch.tanh(mean[:, :-1]) - labels[batch, :-1]).square()
@@ -313,6 +335,8 @@ def train_round(
         optimizer.step()
         schedule.step()
         losses.append(loss.item())
+        if midway is not None and update in stops:
+            midway(update)
     actor.eval()
     return float(np.mean(losses[-max(1, steps // 10) :]))
 
@@ -451,19 +475,21 @@ class Distiller:
         collected = time.perf_counter()
         all_obs = torch.from_numpy(np.concatenate([o for o, _ in self.data]))
         all_labels = torch.from_numpy(np.concatenate([a for _, a in self.data]))
+        evaluations = []
         loss = train_round(
-            self.policy, all_obs, all_labels, self.stats, config, round_seed(config.seed, index, 1)
+            self.policy,
+            all_obs,
+            all_labels,
+            self.stats,
+            config,
+            round_seed(config.seed, index, 1),
+            midway=lambda updates: evaluations.append(self._evaluate(index, updates)[1]),
         )
         trained = time.perf_counter()
-        student = folded_policy(self.policy, self.stats)
-        scores = mean_scores(
-            [evaluate(self._piece(piece)[0].unwrapped, student) for piece in self.evaluation]
-        )
+        student, scores = self._evaluate(index, config.updates_per_round)
+        evaluations.append(scores)
         evaluated = time.perf_counter()
         student.save(self.out / "rounds" / f"round_{index:02d}.pt")
-        if scores["key_f1"] > self.best_f1:
-            self.best_f1 = scores["key_f1"]
-            student.save(self.out / "best.pt")
         row = {
             "round": index,
             "labels": len(all_obs),
@@ -471,20 +497,33 @@ class Distiller:
             "beta": beta,
             "skipped_notes": skipped,
             "loss": loss,
-            **scores,
+            **{name: scores[name] for name in SCORE_NAMES},
             "collect_s": collected - started,
             "train_s": trained - collected,
             "eval_s": evaluated - trained,
             "cpu_s": time.process_time() - cpu + self._previous_cpu(),
         }
-        self._append_metrics(row)
+        self._append_rows("metrics.csv", METRICS, row["round"], [row])
+        self._append_rows("evaluations.csv", EVALUATIONS, index, evaluations)
         self.next_round = index + 1
         self._save_state()
         return row
 
-    def metrics(self) -> list[dict]:
-        """The rows of ``metrics.csv`` of the finished rounds."""
-        path = self.out / "metrics.csv"
+    def _evaluate(self, index: int, updates: int) -> tuple[Policy, dict]:
+        """The student as it is now, and its scores (with the round and updates); saved as
+        ``best.pt`` when its key F1 is the best so far."""
+        student = folded_policy(self.policy, self.stats)
+        scores = mean_scores(
+            [evaluate(self._piece(piece)[0].unwrapped, student) for piece in self.evaluation]
+        )
+        if scores["key_f1"] > self.best_f1:
+            self.best_f1 = scores["key_f1"]
+            student.save(self.out / "best.pt")
+        return student, {"round": index, "updates": updates, **scores}
+
+    def metrics(self, name: str = "metrics.csv") -> list[dict]:
+        """The rows of ``metrics.csv`` (or ``evaluations.csv``) of the finished rounds."""
+        path = self.out / name
         if not path.exists():
             return []
         with path.open(newline="") as file:
@@ -495,16 +534,15 @@ class Distiller:
         rows = self.metrics()
         return float(rows[-1]["cpu_s"]) if rows else 0.0
 
-    def _append_metrics(self, row: dict) -> None:
+    def _append_rows(self, name: str, fields: tuple, index: int, new: list[dict]) -> None:
         # Rows of a round that did not finish (a run killed before saving its state) go.
-        kept = [r for r in self.metrics() if int(r["round"]) < row["round"]]
-        rows = [*kept, {k: ("" if v is None else v) for k, v in row.items()}]
+        kept = [r for r in self.metrics(name) if int(r["round"]) < index]
+        rows = [*kept, *({k: ("" if v is None else v) for k, v in r.items()} for r in new)]
 
         def write(file):
-            text = _csv_text(rows)
-            file.write(text.encode())
+            file.write(_csv_text(rows, fields).encode())
 
-        checkpoint.atomic_write(self.out / "metrics.csv", write)
+        checkpoint.atomic_write(self.out / name, write)
 
     def _save_round(self, index: int, obs: np.ndarray, labels: np.ndarray) -> None:
         path = self.out / "data" / f"round_{index:02d}.npz"
@@ -552,11 +590,11 @@ class Distiller:
         self.next_round, self.best_f1 = state["next_round"], state["best_f1"]
 
 
-def _csv_text(rows: list[dict]) -> str:
+def _csv_text(rows: list[dict], fields: tuple) -> str:
     import io
 
     text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=METRICS, lineterminator="\n")
+    writer = csv.DictWriter(text, fieldnames=fields, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
     return text.getvalue()
@@ -596,6 +634,7 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
         piece=args.piece,
         network=NetworkConfig(encoder=args.encoder),
         evaluation_pieces=args.evaluation_pieces,
+        evaluations_per_round=args.evaluations_per_round,
         rounds=args.rounds,
         episodes_per_round=args.episodes_per_round,
         noise=tuple(args.noise),

@@ -126,6 +126,26 @@ def test_a_run_aggregates_its_rounds_and_saves_policy_checkpoints(
     assert np.array_equal(best_policy.act(probe), round_policy.act(probe))
 
 
+def test_evaluations_within_a_round_are_logged_and_the_best_of_all_is_kept(
+    wrapped_env, small_network, tmp_path
+):
+    config = tiny_config(small_network, "mlp", evaluations_per_round=4)
+    distiller = Distiller(config, tmp_path / "run")
+    rows = distiller.run(progress=False)
+    evaluations = distiller.metrics("evaluations.csv")
+    assert [(int(e["round"]), int(e["updates"])) for e in evaluations] == [
+        (r, u) for r in (0, 1) for u in (5, 10, 15, 20)
+    ]
+    for row in rows:  # a round's row is its last evaluation
+        last = [e for e in evaluations if e["round"] == row["round"]][-1]
+        assert last["key_f1"] == row["key_f1"]
+    best = max(float(e["key_f1"]) for e in evaluations)
+    env = wrapped_env.unwrapped
+    from piano_policy.distill import evaluate
+
+    assert evaluate(env, Policy.from_checkpoint(tmp_path / "run" / "best.pt"))["key_f1"] == best
+
+
 def test_a_resumed_run_ends_as_the_uninterrupted_one(small_network, tmp_path):
     config = tiny_config(small_network, "mlp")
     whole = Distiller(config, tmp_path / "whole").run(progress=False)
