@@ -6,7 +6,9 @@ MIDI files), or any pieces named on the command line. Each piece is one determin
 of the in-process piano env, seed 0 (``piano_eval.episodes.play_episode``), played by a plain
 checkpoint (``NetworkPlayer``) or, with ``--expert``, by the expert's plan, the teacher a
 student reads against. Scores are RoboPianist's frame means; "skipped" counts the notes the
-expert cannot finger.
+expert cannot finger. ``silent_key_f1`` is the key F1 of pressing no key over the same frames
+(the share of frames that ask for no key; its precision is 1 by the metric's convention), the
+floor a player's F1 reads against.
 
     ros2 run piano_policy assess --pieces runs/pieces/heldout --checkpoint generalist.pt
     ros2 run piano_policy assess --pieces runs/pieces/heldout --expert --json expert.json
@@ -18,16 +20,18 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from piano_eval.episodes import play_episode
+from piano_eval.metrics import precision_recall_f1
 from piano_policy.checkpoint import CheckpointError
 from piano_policy.config import ConfigError
 from piano_policy.distill import mean_scores, pieces_of
 from piano_policy.envs import PIANO, EnvSpecError, make_env
 from piano_policy.network_player import NetworkPlayer
 
-_SHOWN = ("key_precision", "key_recall", "key_f1")
+_SHOWN = ("key_precision", "key_recall", "key_f1", "silent_key_f1")
 
 
 def assess_piece(piece: str, checkpoint: str | None) -> dict:
@@ -43,6 +47,9 @@ def assess_piece(piece: str, checkpoint: str | None) -> dict:
     episode = play_episode(env, player, seed=0)
     return {
         **episode.scores(),
+        "silent_key_f1": precision_recall_f1(episode.goal_keys, np.zeros_like(episode.goal_keys))[
+            2
+        ],
         "skipped_notes": len(expert.skipped_notes),
         "steps": len(episode),
         "wall_s": round(time.perf_counter() - started, 2),
@@ -56,7 +63,11 @@ def assess(pieces: list[str], checkpoint: str | None, progress=print) -> dict:
         result = assess_piece(piece, checkpoint)
         results[Path(piece).stem] = result
         progress(_line(Path(piece).stem, result))
-    results["mean"] = mean_scores([results[Path(p).stem] for p in pieces])
+    played = [results[Path(p).stem] for p in pieces]
+    results["mean"] = {
+        **mean_scores(played),
+        "silent_key_f1": float(np.mean([r["silent_key_f1"] for r in played])),
+    }
     progress(_line("mean", results["mean"]))
     return results
 
@@ -77,7 +88,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         pieces = [p for spec in args.pieces for p in pieces_of(spec)]
-        print(f"{'piece':44s}" + "".join(f"{k:>10s}" for k in ("key P", "key R", "key F1")))
+        print(
+            f"{'piece':44s}"
+            + "".join(f"{k:>10s}" for k in ("key P", "key R", "key F1", "silent F1"))
+        )
         results = assess(pieces, None if args.expert else args.checkpoint)
     except (ConfigError, EnvSpecError, CheckpointError, OSError) as error:
         print(f"assess: error: {error}", file=sys.stderr)

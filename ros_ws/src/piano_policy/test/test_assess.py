@@ -48,10 +48,13 @@ def test_the_expert_and_a_checkpoint_score_as_their_own_episodes(pieces, small_n
         means = []
         for file in files:
             piano = make_env(PIANO, str(file), {}, seed=0).unwrapped
-            expected = play_episode(piano, player_of(piano, str(file)), seed=0).scores()
+            episode = play_episode(piano, player_of(piano, str(file)), seed=0)
+            expected = episode.scores()
             assert results[file.stem]["key_f1"] == pytest.approx(expected["key_f1"])
             assert results[file.stem]["key_precision"] == pytest.approx(expected["key_precision"])
             means.append(expected["key_f1"])
+            silent = [not frame.any() for frame in episode.goal_keys]
+            assert results[file.stem]["silent_key_f1"] == pytest.approx(sum(silent) / len(silent))
         assert results["mean"]["key_f1"] == pytest.approx(sum(means) / len(means))
         assert results["mean"]["sustain_f1"] is None  # etudes have no pedal
     assert results["player"] == str(tmp_path / "actor.pt")
