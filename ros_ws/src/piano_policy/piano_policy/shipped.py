@@ -13,7 +13,10 @@ import sys
 from pathlib import Path
 
 DIRECTORY = Path(__file__).resolve().parent / "data" / "checkpoints"
-PIECES = {"twinkle": "twinkle_student"}
+PIECES = {
+    "twinkle": "twinkle_student",
+    "c_major_scale_one_hand": "c_major_scale_one_hand_student",
+}
 """piece (repertoire name) -> the name of its own player"""
 GENERALIST = "generalist"
 """the player of any other piece, where it ships"""
