@@ -97,3 +97,22 @@ def test_play_without_the_expert_names_it_and_plays_nothing(graph, python, tmp_p
     )
     assert "F1" not in result.stdout and "policy_node" not in result.stdout
     assert not (out / "report.json").exists() and not (out / "bag").exists()
+
+
+def test_a_piece_with_its_own_shipped_player_plays_it_as_in_process(graph, tmp_path):
+    from piano_eval.episodes import play_episode
+    from piano_policy import shipped
+    from piano_policy.envs import PIANO, make_env
+    from piano_policy.network_player import NetworkPlayer
+
+    piece = "c_major_scale_one_hand"  # the shortest piece with a player of its own
+    checkpoint = shipped.player_for(piece)
+    assert checkpoint == shipped.path(shipped.PIECES[piece])
+    out = tmp_path / "run"
+    result = graph.run("./scripts/play", "--piece", piece, "--out", out, "--no-audio", timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert f"[play] player: policy_node: playing {checkpoint}" in result.stdout
+    report = json.loads((out / "report.json").read_text())
+    env = make_env(PIANO, piece, {}, 0).unwrapped
+    in_process = play_episode(env, NetworkPlayer.from_checkpoint(checkpoint, env), seed=0)
+    assert report["key_f1"] == in_process.scores()["key_f1"] > 0.9

@@ -14,7 +14,7 @@ from pathlib import Path
 
 DIRECTORY = Path(__file__).resolve().parent / "data" / "checkpoints"
 PIECES = {
-    "twinkle": "twinkle_student",
+    "twinkle": "twinkle_refined",
     "c_major_scale_one_hand": "c_major_scale_one_hand_student",
 }
 """piece (repertoire name) -> the name of its own player"""
