@@ -412,6 +412,7 @@ class Distiller:
         )
         self.stats: Statistics | None = None
         self.next_round, self.best_f1 = 0, -1.0
+        self._best: Policy | None = None  # the best student of the round being played
         if self.state_path.exists():
             if not resume:
                 raise ConfigError(f"{self.out} already holds a run: pass --resume or a new --out")
@@ -475,7 +476,7 @@ class Distiller:
         collected = time.perf_counter()
         all_obs = torch.from_numpy(np.concatenate([o for o, _ in self.data]))
         all_labels = torch.from_numpy(np.concatenate([a for _, a in self.data]))
-        evaluations = []
+        evaluations, self._best = [], None
         loss = train_round(
             self.policy,
             all_obs,
@@ -490,6 +491,8 @@ class Distiller:
         evaluations.append(scores)
         evaluated = time.perf_counter()
         student.save(self.out / "rounds" / f"round_{index:02d}.pt")
+        if self._best is not None:  # written with the round, so a stopped round leaves none
+            self._best.save(self.out / "best.pt")
         row = {
             "round": index,
             "labels": len(all_obs),
@@ -510,15 +513,14 @@ class Distiller:
         return row
 
     def _evaluate(self, index: int, updates: int) -> tuple[Policy, dict]:
-        """The student as it is now, and its scores (with the round and updates); saved as
-        ``best.pt`` when its key F1 is the best so far."""
+        """The student as it is now, and its scores (with the round and updates); kept as the
+        round's candidate for ``best.pt`` when its key F1 is the best so far."""
         student = folded_policy(self.policy, self.stats)
         scores = mean_scores(
             [evaluate(self._piece(piece)[0].unwrapped, student) for piece in self.evaluation]
         )
         if scores["key_f1"] > self.best_f1:
-            self.best_f1 = scores["key_f1"]
-            student.save(self.out / "best.pt")
+            self.best_f1, self._best = scores["key_f1"], student
         return student, {"round": index, "updates": updates, **scores}
 
     def metrics(self, name: str = "metrics.csv") -> list[dict]:
