@@ -16,6 +16,7 @@ DIRECTORY = Path(__file__).resolve().parent / "data" / "checkpoints"
 PIECES = {
     "twinkle": "twinkle_refined",
     "c_major_scale_one_hand": "c_major_scale_one_hand_student",
+    "c_major_scale_two_hands": "c_major_scale_two_hands_refined",
 }
 """piece (repertoire name) -> the name of its own player"""
 GENERALIST = "generalist"
