@@ -90,6 +90,8 @@ METRICS = (
     "eval_s",
     "cpu_s",
 )
+WEIGHTINGS = ("std", "episode", "none")
+"""the target weightings of DistillConfig.target_weighting"""
 EVALUATIONS = ("round", "updates", *SCORE_NAMES)
 """the columns of evaluations.csv: every evaluation of the student, mid-round ones included"""
 
@@ -133,8 +135,13 @@ class DistillConfig:
     batch_size: int = 256
     lr: float = 1e-3
     """initial learning rate of each round (cosine decay to 2 % of it)"""
-    target_weighting: Literal["std", "none"] = "std"
-    """weigh each command's squared error by 1 / its variance in round 0, or all alike"""
+    average_decay: float = 0.0
+    """decay of an exponential moving average of the student's weights over all updates; the
+    average is the student that plays, is scored and is saved (0: the trained weights)"""
+    target_weighting: Literal["std", "episode", "none"] = "std"
+    """weigh each command's squared error by 1 / its variance in round 0 (``std``), by 1 / its
+    variance within round 0's episodes (``episode``: the spread within a piece, not across a
+    generalist's pieces), or all alike"""
     teacher: Literal["plan", "search"] = "plan"
     """the expert's plan, or the plan with the forearm offsets its search finds in one episode"""
     env_options: tuple[str, ...] = ()
@@ -151,7 +158,9 @@ class DistillConfig:
             raise ConfigError(f"beta must be in [0, 1], got {self.beta}")
         if self.lr <= 0:
             raise ConfigError(f"lr must be > 0, got {self.lr}")
-        if self.target_weighting not in ("std", "none"):
+        if not 0 <= self.average_decay < 1:
+            raise ConfigError(f"average_decay must be in [0, 1), got {self.average_decay}")
+        if self.target_weighting not in WEIGHTINGS:
             raise ConfigError(f"unknown target_weighting {self.target_weighting!r}")
         if self.teacher not in ("plan", "search"):
             raise ConfigError(f"unknown teacher {self.teacher!r}: use plan or search")
@@ -241,17 +250,27 @@ class Statistics:
 
     @classmethod
     def of(
-        cls, layout: ObservationLayout, obs: np.ndarray, labels: np.ndarray, weighting: str
+        cls,
+        layout: ObservationLayout,
+        obs: np.ndarray,
+        labels: np.ndarray,
+        weighting: str,
+        lengths: list[int] | None = None,
     ) -> "Statistics":
         """Joint positions standardised (other parts, 0..1 already, left as they are); the
-        commands weighed by their inverse variance (normalised to mean 1), the pedal by 1."""
+        commands weighed by their inverse variance, over all ``labels`` or pooled within the
+        episodes of ``lengths`` steps each (normalised to mean 1), the pedal by 1."""
         mean, std = np.zeros(layout.size), np.ones(layout.size)
         columns = joint_columns(layout)
         mean[columns] = obs[:, columns].mean(axis=0)
         std[columns] = np.maximum(obs[:, columns].std(axis=0), MIN_JOINT_STD)
         weights = np.ones(labels.shape[1] - 1)
-        if weighting == "std":
-            weights = 1.0 / np.maximum(labels[:, :-1].std(axis=0), MIN_TARGET_STD) ** 2
+        if weighting != "none":
+            commands = labels[:, :-1]
+            if weighting == "episode":
+                episodes = np.split(commands, np.cumsum(lengths or [len(commands)])[:-1])
+                commands = np.concatenate([e - e.mean(axis=0) for e in episodes])
+            weights = 1.0 / np.maximum(commands.std(axis=0), MIN_TARGET_STD) ** 2
             weights /= weights.mean()
         as_tensor = lambda a: torch.tensor(a, dtype=torch.float32)  # noqa: E731
         return cls(as_tensor(mean), as_tensor(std), as_tensor(weights))
@@ -291,6 +310,16 @@ def folded_policy(policy: Policy, stats: Statistics) -> Policy:
     return folded
 
 
+def average_into(average: torch.nn.Module, model: torch.nn.Module, decay: float, done: int):
+    """One step of the weights' moving average after ``done`` updates in all. Its decay warms
+    up as (1 + done) / (10 + done), so the first updates are not averaged with the random
+    initial weights."""
+    rate = 1.0 - min(decay, (1.0 + done) / (10.0 + done))
+    with torch.no_grad():
+        for mean, value in zip(average.parameters(), model.parameters(), strict=True):
+            mean.lerp_(value, rate)
+
+
 def train_round(
     policy: Policy,
     obs: torch.Tensor,
@@ -299,12 +328,15 @@ def train_round(
     config,
     seed,
     midway=None,
+    average: torch.nn.Module | None = None,
+    done: int = 0,
 ) -> float:
     """``updates_per_round`` Adam steps of the distillation loss on random batches of the
     aggregate (standardised observations), on the policy's device (the batches are drawn on
     the CPU, so every device trains on the same batches); returns the mean loss of the last
     tenth. ``midway(updates)``, where given, is called after each 1/K of the updates but the
-    last (K = ``config.evaluations_per_round``)."""
+    last (K = ``config.evaluations_per_round``). ``average``, where given, follows the weights
+    with decay ``config.average_decay`` (``done``: the updates of the rounds before)."""
     actor, device = policy.actor, policy.device
     actor.train()
     generator = torch.Generator().manual_seed(seed)
@@ -334,6 +366,8 @@ def train_round(
         loss.backward()
         optimizer.step()
         schedule.step()
+        if average is not None:
+            average_into(average, actor, config.average_decay, done + update - 1)
         losses.append(loss.item())
         if midway is not None and update in stops:
             midway(update)
@@ -410,6 +444,8 @@ class Distiller:
         self.policy = Policy.fresh(
             self.layout, config.network, config.seed, device=resolve_device(device)
         )
+        # the weights' moving average: the student that plays, where the run keeps one
+        self.average = copy.deepcopy(self.policy.actor) if config.average_decay > 0 else None
         self.stats: Statistics | None = None
         self.next_round, self.best_f1 = 0, -1.0
         self._best: Policy | None = None  # the best student of the round being played
@@ -459,7 +495,7 @@ class Distiller:
         config = self.config
         started, cpu = time.perf_counter(), time.process_time()
         rng = np.random.default_rng(round_seed(config.seed, index, 0))
-        student = None if index == 0 else folded_policy(self.policy, self.stats)
+        student = None if index == 0 else self._student()
         beta = config.beta_of(index)
         recorded, skipped = [], 0
         for episode in range(config.episodes_per_round):
@@ -472,7 +508,8 @@ class Distiller:
         self._save_round(index, obs, labels)
         self.data.append((obs, labels))
         if self.stats is None:
-            self.stats = Statistics.of(self.layout, obs, labels, config.target_weighting)
+            lengths = [len(a) for _, a in recorded]
+            self.stats = Statistics.of(self.layout, obs, labels, config.target_weighting, lengths)
         collected = time.perf_counter()
         all_obs = torch.from_numpy(np.concatenate([o for o, _ in self.data]))
         all_labels = torch.from_numpy(np.concatenate([a for _, a in self.data]))
@@ -485,6 +522,8 @@ class Distiller:
             config,
             round_seed(config.seed, index, 1),
             midway=lambda updates: evaluations.append(self._evaluate(index, updates)[1]),
+            average=self.average,
+            done=index * config.updates_per_round,
         )
         trained = time.perf_counter()
         student, scores = self._evaluate(index, config.updates_per_round)
@@ -512,10 +551,18 @@ class Distiller:
         self._save_state()
         return row
 
+    def _student(self) -> Policy:
+        """The student as it plays now (the weights' average where the run keeps one), on the
+        CPU, reading raw observations."""
+        policy = self.policy
+        if self.average is not None:
+            policy = Policy(policy.layout, policy.network, self.average)
+        return folded_policy(policy, self.stats)
+
     def _evaluate(self, index: int, updates: int) -> tuple[Policy, dict]:
         """The student as it is now, and its scores (with the round and updates); kept as the
         round's candidate for ``best.pt`` when its key F1 is the best so far."""
-        student = folded_policy(self.policy, self.stats)
+        student = self._student()
         scores = mean_scores(
             [evaluate(self._piece(piece)[0].unwrapped, student) for piece in self.evaluation]
         )
@@ -568,6 +615,8 @@ class Distiller:
             "actor": self.policy.actor.state_dict(),
             "stats": self.stats.to_dict(),
         }
+        if self.average is not None:
+            state["average"] = self.average.state_dict()
         checkpoint.atomic_write(self.state_path, lambda file: torch.save(state, file))
 
     def _load_state(self) -> None:
@@ -588,6 +637,8 @@ class Distiller:
         if state.get("pieces", self.pieces) != self.pieces:
             raise ConfigError(f"cannot resume: the pieces in {self.config.piece} have changed")
         self.policy.actor.load_state_dict(state["actor"])
+        if self.average is not None:
+            self.average.load_state_dict(state["average"])
         self.stats = Statistics(**state["stats"])
         self.next_round, self.best_f1 = state["next_round"], state["best_f1"]
 
@@ -623,7 +674,13 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
     parser.add_argument("--noise", type=float, nargs="+", default=list(defaults.noise))
     parser.add_argument("--beta", type=float, default=defaults.beta)
     parser.add_argument("--lr", type=float, default=defaults.lr)
-    parser.add_argument("--target-weighting", choices=("std", "none"), default="std")
+    parser.add_argument(
+        "--average-decay",
+        type=float,
+        default=defaults.average_decay,
+        help="play, score and save a moving average of the weights (e.g. 0.999; 0: off)",
+    )
+    parser.add_argument("--target-weighting", choices=WEIGHTINGS, default="std")
     parser.add_argument("--teacher", choices=("plan", "search"), default=defaults.teacher)
     parser.add_argument("--env-options", nargs="*", default=[], metavar="KEY=VALUE")
     parser.add_argument("--out", type=Path, required=True, help="the run's directory")
@@ -644,6 +701,7 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
         updates_per_round=args.updates_per_round,
         batch_size=args.batch_size,
         lr=args.lr,
+        average_decay=args.average_decay,
         target_weighting=args.target_weighting,
         teacher=args.teacher,
         env_options=tuple(args.env_options),

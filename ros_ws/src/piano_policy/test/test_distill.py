@@ -13,6 +13,7 @@ from piano_policy.distill import (
     Distiller,
     Statistics,
     Teacher,
+    average_into,
     folded_policy,
     main,
     pieces_of,
@@ -101,6 +102,21 @@ def test_the_folded_policy_reads_raw_observations_as_the_trained_one_standardise
     assert stats.target_weights.mean().item() == pytest.approx(1.0)
 
 
+def test_the_episode_weighting_ignores_the_spread_between_episodes(wrapped_env):
+    # two pieces far apart on the keyboard: command 0 moves 0.1 within each, 1.0 between them
+    rng = np.random.default_rng(0)
+    labels = 0.1 * rng.standard_normal((200, 45))
+    labels[100:, 0] += 1.0
+    obs = rng.random((200, wrapped_env.layout.size), np.float32)
+    spread = Statistics.of(wrapped_env.layout, obs, labels, "std").target_weights
+    within = Statistics.of(wrapped_env.layout, obs, labels, "episode", [100, 100])
+    assert spread[0].item() < 0.1 * spread[1:].mean().item()
+    weights = within.target_weights
+    assert weights[0].item() == pytest.approx(weights[1:].mean().item(), rel=0.3)
+    single = Statistics.of(wrapped_env.layout, obs, labels, "episode")  # one episode: as std
+    torch.testing.assert_close(single.target_weights, spread)
+
+
 def test_a_run_aggregates_its_rounds_and_saves_policy_checkpoints(
     wrapped_env, small_network, tmp_path
 ):
@@ -146,8 +162,9 @@ def test_evaluations_within_a_round_are_logged_and_the_best_of_all_is_kept(
     assert evaluate(env, Policy.from_checkpoint(tmp_path / "run" / "best.pt"))["key_f1"] == best
 
 
-def test_a_resumed_run_ends_as_the_uninterrupted_one(small_network, tmp_path):
-    config = tiny_config(small_network, "mlp")
+@pytest.mark.parametrize("average_decay", [0.0, 0.9])
+def test_a_resumed_run_ends_as_the_uninterrupted_one(small_network, tmp_path, average_decay):
+    config = tiny_config(small_network, "mlp", average_decay=average_decay)
     whole = Distiller(config, tmp_path / "whole").run(progress=False)
     first = Distiller(dataclasses.replace(config, rounds=1), tmp_path / "split")
     assert len(first.run(progress=False)) == 1
@@ -167,11 +184,31 @@ def test_a_resumed_run_ends_as_the_uninterrupted_one(small_network, tmp_path):
         assert data["obs"].shape == (161, 1130) and data["labels"].shape == (161, 45)
 
 
+def test_the_weights_average_is_the_student_that_plays_and_is_saved(small_network, tmp_path):
+    mean, value = torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)
+    before = mean.weight.detach().clone()
+    average_into(mean, value, decay=0.5, done=1000)
+    torch.testing.assert_close(mean.weight, (before + value.weight) / 2)
+    average_into(mean, value, decay=0.99, done=0)  # warming up: decay (1 + 0) / (10 + 0)
+    torch.testing.assert_close(mean.weight, 0.1 * (before + value.weight) / 2 + 0.9 * value.weight)
+
+    config = tiny_config(small_network, "mlp", rounds=1, average_decay=0.9)
+    distiller = Distiller(config, tmp_path / "run")
+    distiller.run(progress=False)
+    probe = np.random.default_rng(2).random((4, 1130), np.float32)
+    saved = Policy.from_checkpoint(tmp_path / "run" / "rounds" / "round_00.pt").act(probe)
+    average = Policy(distiller.layout, config.network, distiller.average)
+    trained = folded_policy(distiller.policy, distiller.stats).act(probe)
+    assert np.array_equal(saved, folded_policy(average, distiller.stats).act(probe))
+    assert not np.allclose(saved, trained, atol=1e-4)
+
+
 def test_the_command_line_refuses_bad_settings_in_one_line(tmp_path, capsys):
     for bad, reason in (
         (["--rounds", "0"], "rounds must be >= 1, got 0"),
         (["--piece", "no_such_piece"], "no_such_piece"),
         (["--noise", "-0.1"], "noise needs one or more scales >= 0"),
+        (["--average-decay", "1"], "average_decay must be in [0, 1), got 1.0"),
         *(
             [(["--device", "cuda"], "torch sees no CUDA device")]
             if not torch.cuda.is_available()
