@@ -135,6 +135,9 @@ class DistillConfig:
     batch_size: int = 256
     lr: float = 1e-3
     """initial learning rate of each round (cosine decay to 2 % of it)"""
+    joint_noise: float = 0.0
+    """std of the Gaussian noise added to the standardised joint positions of each training
+    batch, so that the student reads the goal rather than copying the pose it is in"""
     average_decay: float = 0.0
     """decay of an exponential moving average of the student's weights over all updates; the
     average is the student that plays, is scored and is saved (0: the trained weights)"""
@@ -158,6 +161,8 @@ class DistillConfig:
             raise ConfigError(f"beta must be in [0, 1], got {self.beta}")
         if self.lr <= 0:
             raise ConfigError(f"lr must be > 0, got {self.lr}")
+        if self.joint_noise < 0:
+            raise ConfigError(f"joint_noise must be >= 0, got {self.joint_noise}")
         if not 0 <= self.average_decay < 1:
             raise ConfigError(f"average_decay must be in [0, 1), got {self.average_decay}")
         if self.target_weighting not in WEIGHTINGS:
@@ -349,6 +354,7 @@ def train_round(
 
     schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, decay)
     standard = ((obs - stats.obs_mean) / stats.obs_std).to(device)
+    joints = torch.from_numpy(joint_columns(policy.layout)).to(device)
     labels, weights = labels.to(device), stats.target_weights.to(device)
     pedal_down = (labels[:, -1] > 0).float()
     stops = {
@@ -357,7 +363,11 @@ def train_round(
     losses = []
     for update in range(1, steps + 1):
         batch = torch.randint(len(obs), (config.batch_size,), generator=generator).to(device)
-        mean, _ = actor(standard[batch])
+        inputs = standard[batch]
+        if config.joint_noise > 0:
+            noise = torch.randn((config.batch_size, len(joints)), generator=generator)
+            inputs[:, joints] += config.joint_noise * noise.to(device)
+        mean, _ = actor(inputs)
         error = (torch.tanh(mean[:, :-1]) - labels[batch, :-1]).square()
         regression = (error * weights).mean()
         pedal = F.binary_cross_entropy_with_logits(mean[:, -1], pedal_down[batch])
@@ -675,6 +685,12 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
     parser.add_argument("--beta", type=float, default=defaults.beta)
     parser.add_argument("--lr", type=float, default=defaults.lr)
     parser.add_argument(
+        "--joint-noise",
+        type=float,
+        default=defaults.joint_noise,
+        help="std of the noise on the standardised joint positions while training (0: none)",
+    )
+    parser.add_argument(
         "--average-decay",
         type=float,
         default=defaults.average_decay,
@@ -701,6 +717,7 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
         updates_per_round=args.updates_per_round,
         batch_size=args.batch_size,
         lr=args.lr,
+        joint_noise=args.joint_noise,
         average_decay=args.average_decay,
         target_weighting=args.target_weighting,
         teacher=args.teacher,

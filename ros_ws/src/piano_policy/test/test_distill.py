@@ -15,10 +15,12 @@ from piano_policy.distill import (
     Teacher,
     average_into,
     folded_policy,
+    joint_columns,
     main,
     pieces_of,
     record_episode,
     to_canonical,
+    train_round,
 )
 from piano_policy.envs import PIANO, make_env
 from piano_policy.policy import Policy
@@ -115,6 +117,27 @@ def test_the_episode_weighting_ignores_the_spread_between_episodes(wrapped_env):
     assert weights[0].item() == pytest.approx(weights[1:].mean().item(), rel=0.3)
     single = Statistics.of(wrapped_env.layout, obs, labels, "episode")  # one episode: as std
     torch.testing.assert_close(single.target_weights, spread)
+
+
+def test_joint_noise_teaches_the_student_to_read_the_goal_rather_than_its_pose(
+    wrapped_env, small_network
+):
+    env, layout = wrapped_env.unwrapped, wrapped_env.layout
+    obs, labels = record_episode(
+        env, Teacher(env, PIECE, "plan"), None, 0.1, 1.0, np.random.default_rng(0)
+    )
+    stats = Statistics.of(layout, obs, labels, "std")
+    joints = joint_columns(layout)
+    moved = obs.copy()
+    moved[:, joints] += stats.obs_std[joints].numpy()  # every joint one std away
+    change = {}
+    for noise in (0.0, 10.0):
+        config = tiny_config(small_network, "mlp", updates_per_round=300, joint_noise=noise)
+        policy = Policy.fresh(layout, config.network, seed=0)
+        train_round(policy, torch.from_numpy(obs), torch.from_numpy(labels), stats, config, 0)
+        student = folded_policy(policy, stats)
+        change[noise] = np.abs(student.act(moved) - student.act(obs)).mean()
+    assert change[10.0] < 0.5 * change[0.0]
 
 
 def test_a_run_aggregates_its_rounds_and_saves_policy_checkpoints(
