@@ -18,7 +18,7 @@ PIECES = {
     "c_major_scale_one_hand": "c_major_scale_one_hand_student",
     "c_major_scale_two_hands": "c_major_scale_two_hands_refined",
     "d_major_scale_one_hand": "d_major_scale_one_hand_student",
-    "d_major_scale_two_hands": "d_major_scale_two_hands_refined",
+    "d_major_scale_two_hands": "d_major_scale_two_hands_student",
 }
 """piece (repertoire name) -> the name of its own player"""
 GENERALIST = "generalist"
