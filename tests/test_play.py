@@ -116,3 +116,25 @@ def test_a_piece_with_its_own_shipped_player_plays_it_as_in_process(graph, tmp_p
     env = make_env(PIANO, piece, {}, 0).unwrapped
     in_process = play_episode(env, NetworkPlayer.from_checkpoint(checkpoint, env), seed=0)
     assert report["key_f1"] == in_process.scores()["key_f1"] > 0.9
+
+
+def test_the_main_job_plays_fur_elise_with_its_trained_network(graph, tmp_path):
+    import torch
+
+    from piano_eval.episodes import play_episode
+    from piano_policy import shipped
+    from piano_policy.envs import PIANO, make_env
+    from piano_policy.network_player import NetworkPlayer
+
+    out = tmp_path / "run"
+    result = graph.run("./scripts/play", "--out", out, "--no-audio", timeout=600)  # no flags
+    assert result.returncode == 0, result.stdout + result.stderr
+    checkpoint = shipped.player_for("fur_elise")
+    assert checkpoint == shipped.path(shipped.PIECES["fur_elise"])
+    assert f"[play] player: policy_node: playing {checkpoint}" in result.stdout
+    report = json.loads((out / "report.json").read_text())
+    assert report["piece"] == "fur_elise"
+    env = make_env(PIANO, "fur_elise", {}, 0).unwrapped
+    torch.set_num_threads(1)  # as the policy node runs it: other threads round differently
+    in_process = play_episode(env, NetworkPlayer.from_checkpoint(checkpoint, env), seed=0)
+    assert report["key_f1"] == in_process.scores()["key_f1"] > 0.6
