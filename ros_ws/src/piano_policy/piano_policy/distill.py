@@ -71,6 +71,7 @@ from piano_policy.policy import Policy
 from piano_policy.residual import ExpertBase, episode_trajectory, search_offsets
 from piano_policy.transitions import to_canonical
 from piano_score.pieces_cli import MANIFEST
+from piano_sim.hands import FOREARM_DOFS
 
 JOINT_PARTS = ("lh_shadow_hand/joints_pos", "rh_shadow_hand/joints_pos")
 MIN_JOINT_STD = 0.01  # rad or m: a joint the teacher hardly moves is not blown up
@@ -90,6 +91,8 @@ METRICS = (
     "eval_s",
     "cpu_s",
 )
+NOISED_JOINTS = ("all", "forearm")
+"""the choices of DistillConfig.noised_joints"""
 WEIGHTINGS = ("std", "episode", "none")
 """the target weightings of DistillConfig.target_weighting"""
 EVALUATIONS = ("round", "updates", *SCORE_NAMES)
@@ -138,6 +141,8 @@ class DistillConfig:
     joint_noise: float = 0.0
     """std of the Gaussian noise added to the standardised joint positions of each training
     batch, so that the student reads the goal rather than copying the pose it is in"""
+    noised_joints: Literal["all", "forearm"] = "all"
+    """the joints the noise is added to: all, or the forearm slides alone"""
     average_decay: float = 0.0
     """decay of an exponential moving average of the student's weights over all updates; the
     average is the student that plays, is scored and is saved (0: the trained weights)"""
@@ -163,6 +168,8 @@ class DistillConfig:
             raise ConfigError(f"lr must be > 0, got {self.lr}")
         if self.joint_noise < 0:
             raise ConfigError(f"joint_noise must be >= 0, got {self.joint_noise}")
+        if self.noised_joints not in NOISED_JOINTS:
+            raise ConfigError(f"unknown noised_joints {self.noised_joints!r}")
         if not 0 <= self.average_decay < 1:
             raise ConfigError(f"average_decay must be in [0, 1), got {self.average_decay}")
         if self.target_weighting not in WEIGHTINGS:
@@ -284,9 +291,11 @@ class Statistics:
         return dataclasses.asdict(self)
 
 
-def joint_columns(layout: ObservationLayout) -> np.ndarray:
-    """The columns of the flat observation that hold joint positions."""
-    return np.concatenate([np.arange(layout.size)[layout.slices[p]] for p in JOINT_PARTS])
+def joint_columns(layout: ObservationLayout, joints: str = "all") -> np.ndarray:
+    """The columns of the flat observation that hold joint positions: all of them, or the
+    forearm slides' alone (``forearm``: the last of each hand's joints)."""
+    first = -len(FOREARM_DOFS) if joints == "forearm" else 0
+    return np.concatenate([np.arange(layout.size)[layout.slices[p]][first:] for p in JOINT_PARTS])
 
 
 def first_layer(actor: Actor, layout: ObservationLayout) -> tuple[torch.nn.Linear, np.ndarray]:
@@ -354,7 +363,7 @@ def train_round(
 
     schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, decay)
     standard = ((obs - stats.obs_mean) / stats.obs_std).to(device)
-    joints = torch.from_numpy(joint_columns(policy.layout)).to(device)
+    joints = torch.from_numpy(joint_columns(policy.layout, config.noised_joints)).to(device)
     labels, weights = labels.to(device), stats.target_weights.to(device)
     pedal_down = (labels[:, -1] > 0).float()
     stops = {
@@ -691,6 +700,12 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
         help="std of the noise on the standardised joint positions while training (0: none)",
     )
     parser.add_argument(
+        "--noised-joints",
+        choices=NOISED_JOINTS,
+        default=defaults.noised_joints,
+        help="the joints --joint-noise is added to",
+    )
+    parser.add_argument(
         "--average-decay",
         type=float,
         default=defaults.average_decay,
@@ -718,6 +733,7 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
         batch_size=args.batch_size,
         lr=args.lr,
         joint_noise=args.joint_noise,
+        noised_joints=args.noised_joints,
         average_decay=args.average_decay,
         target_weighting=args.target_weighting,
         teacher=args.teacher,

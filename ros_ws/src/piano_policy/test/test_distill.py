@@ -140,6 +140,22 @@ def test_joint_noise_teaches_the_student_to_read_the_goal_rather_than_its_pose(
     assert change[10.0] < 0.5 * change[0.0]
 
 
+def test_the_forearm_columns_hold_the_forearm_slides(wrapped_env):
+    from piano_sim.hands import joint_names
+
+    env, layout = wrapped_env.unwrapped, wrapped_env.layout
+    teacher = Teacher(env, PIECE, "plan")
+    env.reset(seed=0)
+    for step in range(20):  # away from the all-zero initial pose
+        result = env.step_command(teacher.command(step))[0]
+    observation = env.flatten(result)
+    positions = dict(zip(joint_names(), env.physics.joint_positions, strict=True))
+    forearm = joint_columns(layout, "forearm")
+    assert len(forearm) == 4 and set(forearm) < set(joint_columns(layout))
+    slides = {v for k, v in positions.items() if "forearm" in k}
+    assert len(slides) == 4 and {np.float32(v) for v in slides} == set(observation[forearm])
+
+
 def test_a_run_aggregates_its_rounds_and_saves_policy_checkpoints(
     wrapped_env, small_network, tmp_path
 ):
