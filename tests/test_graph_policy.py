@@ -278,15 +278,20 @@ def test_the_node_holds_its_commands_while_told_and_the_sim_waits(graph, ros_nod
     from piano_graph.ros_graph import EPISODE_QOS
     from piano_interfaces.msg import EpisodeEvent, HandCommand, RewardTerms
 
-    short = _truncated_piece(graph.tmp_path / "short.mid", 20)
+    short_piece = graph.tmp_path / "short.mid"
+    short = _truncated_piece(short_piece, 20)
     hold = ros_node.create_publisher(Bool, "/learner/hold", EPISODE_QOS)
     hold.publish(Bool(data=True))  # latched: the node learns it whenever it joins
     commands = listen(ros_node, HandCommand, "/piano/command")
     rewards = listen(ros_node, RewardTerms, "/piano/reward")
     events = listen(ros_node, EpisodeEvent, "/piano/episode")
-    policy, sim = start_graph(graph, graph.tmp_path / "short.mid", "-p", "max_episodes:=1",
-                              policy_args=("-p", "hold_topic:=/learner/hold"))  # fmt: skip
+    graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={short_piece}")
+    policy = graph.ros2("run", "piano_policy", "policy_node", "--ros-args", "-p", "seed:=3",
+                        "-p", "hold_topic:=/learner/hold")  # fmt: skip
     assert ros_node.spin_until(lambda: hold.get_subscription_count() > 0, timeout=60)
+    # the latched hold reaches the node before any state does: the sim starts after it
+    ros_node.spin_until(lambda: False, timeout=2.0)
+    sim = graph.ros2("run", "piano_sim", "sim_node", "--ros-args", "-p", "max_episodes:=1")
     assert ros_node.spin_until(lambda: events, timeout=60), sim.output  # the episode started
     # held: the state of step 0 is published again and again (republish_period 1 s), unanswered
     ros_node.spin_until(lambda: False, timeout=3.0)
