@@ -196,11 +196,14 @@ def test_checkpoint_swap_between_steps_and_refusals(graph, ros_node, env, tmp_pa
     assert node.popen.poll() is None
 
 
-def start_graph(graph, piece, *sim_args, policy_args=()):
-    """Score, policy and sim nodes playing `piece`: the policy node (seed 3)."""
+def start_graph(graph, piece, *sim_args, policy_args=(), before_sim=None):
+    """Score, policy and sim nodes playing `piece`: the policy node (seed 3). `before_sim`,
+    where given, is called once the policy node has started and before the sim starts."""
     graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={piece}")
     policy = graph.ros2("run", "piano_policy", "policy_node", "--ros-args", "-p", "seed:=3",
                         *policy_args)  # fmt: skip
+    if before_sim is not None:
+        before_sim()
     sim = graph.ros2("run", "piano_sim", "sim_node", "--ros-args", *sim_args)
     return policy, sim
 
@@ -278,20 +281,20 @@ def test_the_node_holds_its_commands_while_told_and_the_sim_waits(graph, ros_nod
     from piano_graph.ros_graph import EPISODE_QOS
     from piano_interfaces.msg import EpisodeEvent, HandCommand, RewardTerms
 
-    short_piece = graph.tmp_path / "short.mid"
-    short = _truncated_piece(short_piece, 20)
+    short = _truncated_piece(graph.tmp_path / "short.mid", 20)
     hold = ros_node.create_publisher(Bool, "/learner/hold", EPISODE_QOS)
     hold.publish(Bool(data=True))  # latched: the node learns it whenever it joins
     commands = listen(ros_node, HandCommand, "/piano/command")
     rewards = listen(ros_node, RewardTerms, "/piano/reward")
     events = listen(ros_node, EpisodeEvent, "/piano/episode")
-    graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={short_piece}")
-    policy = graph.ros2("run", "piano_policy", "policy_node", "--ros-args", "-p", "seed:=3",
-                        "-p", "hold_topic:=/learner/hold")  # fmt: skip
-    assert ros_node.spin_until(lambda: hold.get_subscription_count() > 0, timeout=60)
-    # the latched hold reaches the node before any state does: the sim starts after it
-    ros_node.spin_until(lambda: False, timeout=2.0)
-    sim = graph.ros2("run", "piano_sim", "sim_node", "--ros-args", "-p", "max_episodes:=1")
+
+    def hold_reaches_the_node():  # before any state does: the sim starts after it
+        assert ros_node.spin_until(lambda: hold.get_subscription_count() > 0, timeout=60)
+        ros_node.spin_until(lambda: False, timeout=2.0)
+
+    policy, sim = start_graph(graph, graph.tmp_path / "short.mid", "-p", "max_episodes:=1",
+                              policy_args=("-p", "hold_topic:=/learner/hold"),
+                              before_sim=hold_reaches_the_node)  # fmt: skip
     assert ros_node.spin_until(lambda: events, timeout=60), sim.output  # the episode started
     # held: the state of step 0 is published again and again (republish_period 1 s), unanswered
     ros_node.spin_until(lambda: False, timeout=3.0)

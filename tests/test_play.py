@@ -99,26 +99,9 @@ def test_play_without_the_expert_names_it_and_plays_nothing(graph, python, tmp_p
     assert not (out / "report.json").exists() and not (out / "bag").exists()
 
 
-def test_a_piece_with_its_own_shipped_player_plays_it_as_in_process(graph, tmp_path):
-    from piano_eval.episodes import play_episode
-    from piano_policy import shipped
-    from piano_policy.envs import PIANO, make_env
-    from piano_policy.network_player import NetworkPlayer
-
-    piece = "c_major_scale_one_hand"  # the shortest piece with a player of its own
-    checkpoint = shipped.player_for(piece)
-    assert checkpoint == shipped.path(shipped.PIECES[piece])
-    out = tmp_path / "run"
-    result = graph.run("./scripts/play", "--piece", piece, "--out", out, "--no-audio", timeout=300)
-    assert result.returncode == 0, result.stdout + result.stderr
-    assert f"[play] player: policy_node: playing {checkpoint}" in result.stdout
-    report = json.loads((out / "report.json").read_text())
-    env = make_env(PIANO, piece, {}, 0).unwrapped
-    in_process = play_episode(env, NetworkPlayer.from_checkpoint(checkpoint, env), seed=0)
-    assert report["key_f1"] == in_process.scores()["key_f1"] > 0.9
-
-
-def test_the_main_job_plays_fur_elise_with_its_trained_network(graph, tmp_path):
+def played_as_in_process(graph, tmp_path, piece, *play_args, timeout) -> float:
+    """Runs ./scripts/play with `play_args` (within `timeout` s) and checks that it played
+    `piece` with its shipped player, at the F1 that player plays in process; returns that F1."""
     import torch
 
     from piano_eval.episodes import play_episode
@@ -126,15 +109,27 @@ def test_the_main_job_plays_fur_elise_with_its_trained_network(graph, tmp_path):
     from piano_policy.envs import PIANO, make_env
     from piano_policy.network_player import NetworkPlayer
 
+    checkpoint = shipped.player_for(piece)
+    assert checkpoint == shipped.path(shipped.PIECES[piece])
     out = tmp_path / "run"
-    result = graph.run("./scripts/play", "--out", out, "--no-audio", timeout=600)  # no flags
+    result = graph.run("./scripts/play", *play_args, "--out", out, "--no-audio", timeout=timeout)
     assert result.returncode == 0, result.stdout + result.stderr
-    checkpoint = shipped.player_for("fur_elise")
-    assert checkpoint == shipped.path(shipped.PIECES["fur_elise"])
     assert f"[play] player: policy_node: playing {checkpoint}" in result.stdout
     report = json.loads((out / "report.json").read_text())
-    assert report["piece"] == "fur_elise"
-    env = make_env(PIANO, "fur_elise", {}, 0).unwrapped
+    assert report["piece"] == piece
+    env = make_env(PIANO, piece, {}, 0).unwrapped
     torch.set_num_threads(1)  # as the policy node runs it: other threads round differently
     in_process = play_episode(env, NetworkPlayer.from_checkpoint(checkpoint, env), seed=0)
-    assert report["key_f1"] == in_process.scores()["key_f1"] > 0.6
+    assert report["key_f1"] == in_process.scores()["key_f1"]
+    return report["key_f1"]
+
+
+def test_a_piece_with_its_own_shipped_player_plays_it_as_in_process(graph, tmp_path):
+    piece = "c_major_scale_one_hand"  # the shortest piece with a player of its own
+    f1 = played_as_in_process(graph, tmp_path, piece, "--piece", piece, timeout=300)
+    assert f1 > 0.9
+
+
+def test_the_main_job_plays_fur_elise_with_its_trained_network(graph, tmp_path):
+    f1 = played_as_in_process(graph, tmp_path, "fur_elise", timeout=600)
+    assert f1 > 0.6  # no flags: the main job

@@ -45,11 +45,10 @@ def assess_piece(piece: str, checkpoint: str | None) -> dict:
     player = expert if checkpoint is None else NetworkPlayer.from_checkpoint(checkpoint, env)
     started = time.perf_counter()
     episode = play_episode(env, player, seed=0)
+    _, _, silent_f1 = precision_recall_f1(episode.goal_keys, np.zeros_like(episode.goal_keys))
     return {
         **episode.scores(),
-        "silent_key_f1": precision_recall_f1(episode.goal_keys, np.zeros_like(episode.goal_keys))[
-            2
-        ],
+        "silent_key_f1": silent_f1,
         "skipped_notes": len(expert.skipped_notes),
         "steps": len(episode),
         "wall_s": round(time.perf_counter() - started, 2),
