@@ -7,6 +7,7 @@ action size, so a loader refuses a checkpoint of another architecture or observa
 :class:`CheckpointError` instead of a shape error deep inside torch.
 """
 
+import io
 import os
 import pickle
 import uuid
@@ -47,9 +48,20 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
         raise
 
 
+def atomic_torch_save(path: str | os.PathLike, obj: Any) -> None:
+    """``torch.save`` of ``obj`` through :func:`atomic_write`.
+
+    It serialises in memory and writes the bytes at once: torch's zip writer streaming into a
+    Python file object once failed under load ("unexpected pos") while a sweep ran beside it.
+    """
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    atomic_write(path, lambda file: file.write(buffer.getbuffer()))
+
+
 def save(path: str | os.PathLike, payload: dict[str, Any]) -> None:
     """Atomically saves a checkpoint dict (which must hold the policy part)."""
-    atomic_write(path, lambda file: torch.save({"format": FORMAT, **payload}, file))
+    atomic_torch_save(path, {"format": FORMAT, **payload})
 
 
 def load(path: str | os.PathLike) -> dict[str, Any]:

@@ -68,9 +68,17 @@ from piano_policy.layout import GOAL, ObservationLayout
 from piano_policy.learner import DEVICES, resolve_device
 from piano_policy.networks import Actor, NetworkConfig
 from piano_policy.policy import Policy
-from piano_policy.residual import ExpertBase, episode_trajectory, search_offsets
+from piano_policy.residual import (
+    ExpertBase,
+    Residual,
+    corrected_command,
+    episode_trajectory,
+    search_offsets,
+    zero_correction,
+)
 from piano_policy.transitions import to_canonical
 from piano_score.pieces_cli import MANIFEST
+from piano_sim.actions import actuator_to_canonical, canonical_to_actuator
 from piano_sim.hands import FOREARM_DOFS
 
 JOINT_PARTS = ("lh_shadow_hand/joints_pos", "rh_shadow_hand/joints_pos")
@@ -152,6 +160,9 @@ class DistillConfig:
     generalist's pieces), or all alike"""
     teacher: Literal["plan", "search"] = "plan"
     """the expert's plan, or the plan with the forearm offsets its search finds in one episode"""
+    residual_scale: float = 0.0
+    """> 0: the student is a residual player over the expert's plan (``piano_policy.residual``,
+    this scale): it learns the teacher's command minus the plan's, in units of the scale"""
     env_options: tuple[str, ...] = ()
     """KEY=VALUE options of the piano env"""
     seed: int = 0
@@ -176,6 +187,13 @@ class DistillConfig:
             raise ConfigError(f"unknown target_weighting {self.target_weighting!r}")
         if self.teacher not in ("plan", "search"):
             raise ConfigError(f"unknown teacher {self.teacher!r}: use plan or search")
+        if self.residual_scale:
+            Residual(self.residual_scale)  # checks the scale
+            if self.target_weighting != "none":
+                raise ConfigError(
+                    "a residual student's labels are corrections, 0 wherever the teacher plays "
+                    "the plan: weigh them alike (target_weighting none)"
+                )
 
     def beta_of(self, round_index: int) -> float:
         """The share of teacher-executed steps in a round (1 in round 0)."""
@@ -199,13 +217,31 @@ class Teacher:
         env: the ``piano_sim.env.PianoEnv`` played.
         piece: its piece name.
         kind: ``plan``, or ``search`` (plays one clean episode with the forearm search first).
+        residual_scale: > 0: its labels are the corrections a residual of this scale makes to
+            the plan (:meth:`label`).
+        offsets_file: where the search teacher's offsets are kept (``.npy``): read when it
+            exists, else written after the search (a resumed run does not search again).
+
+    Raises:
+        ConfigError: the offsets file is unreadable, or of another length of piece.
     """
 
-    def __init__(self, env, piece: str, kind: str):
+    def __init__(
+        self,
+        env,
+        piece: str,
+        kind: str,
+        residual_scale: float = 0.0,
+        offsets_file: Path | None = None,
+    ):
         self.env = env
-        offsets = search_offsets(env, piece) if kind == "search" else None
+        trajectory = episode_trajectory(piece, env.task.config)
+        offsets = teacher_offsets(env, piece, offsets_file) if kind == "search" else None
         # the expert a residual player of the same teacher corrects
-        self.base = ExpertBase(episode_trajectory(piece, env.task.config), env.physics, offsets)
+        self.base = ExpertBase(trajectory, env.physics, offsets)
+        self.residual_scale = residual_scale
+        # the expert a residual student corrects: the plan
+        self.plan = ExpertBase(trajectory, env.physics) if residual_scale else None
 
     @property
     def skipped_notes(self) -> int:
@@ -216,6 +252,41 @@ class Teacher:
         """The actuator command (A,) for the env's current state at ``step``."""
         return self.base.command(step, self.env.physics.joint_positions)
 
+    def label(self, step: int, command: np.ndarray) -> np.ndarray:
+        """What the student learns for the teacher's ``command`` at ``step``: the canonical
+        command, or a residual's correction of the plan's command at the same state (the
+        difference of the two canonical commands over the scale, clipped to [-1, 1])."""
+        ctrl_range = self.env.physics.ctrl_range
+        if self.plan is None:
+            return to_canonical(command, ctrl_range)
+        plan = self.plan.command(step, self.env.physics.joint_positions)
+        difference = actuator_to_canonical(command, ctrl_range) - actuator_to_canonical(
+            plan, ctrl_range
+        )
+        return np.clip(difference / self.residual_scale, -1.0, 1.0)
+
+    def student_command(self, step: int, action: np.ndarray) -> np.ndarray:
+        """The actuator command of a student's canonical ``action`` at ``step``."""
+        ctrl_range = self.env.physics.ctrl_range
+        if self.plan is None:
+            return canonical_to_actuator(action, ctrl_range)
+        plan = self.plan.command(step, self.env.physics.joint_positions)
+        return corrected_command(plan, action, self.residual_scale, ctrl_range)
+
+
+def teacher_offsets(env, piece: str, file: Path | None) -> np.ndarray:
+    """The search teacher's forearm offsets of ``piece``: read from ``file`` where it exists,
+    else searched in one clean episode of ``env`` and written there."""
+    if file is not None and file.exists():
+        try:
+            return np.load(file, allow_pickle=False)
+        except (OSError, ValueError) as error:
+            raise ConfigError(f"{file} holds no forearm offsets: {error}") from None
+    offsets = search_offsets(env, piece)
+    if file is not None:
+        checkpoint.atomic_write(file, lambda stream: np.save(stream, offsets))
+    return offsets
+
 
 def record_episode(
     env, teacher: Teacher, student: Policy | None, noise: float, beta: float, rng
@@ -224,26 +295,32 @@ def record_episode(
 
     Each step executes the teacher's canonical command with probability ``beta`` (always
     without a student), else the student's deterministic one, plus N(0, noise²) on each
-    dimension, clipped; an unperturbed teacher step applies its command as given.
+    dimension of the canonical command, clipped; an unperturbed teacher step applies its
+    command as given.
 
     Returns:
-        The flat observations (T, D) float32 and the teacher's canonical commands (T, A).
+        The flat observations (T, D) float32 and the teacher's labels (T, A): its canonical
+        commands, or a residual student's corrections (``Teacher.label``).
     """
-    from piano_sim.actions import canonical_to_actuator
-
     ctrl_range = env.physics.ctrl_range
     observation = env.flatten(env.reset(seed=0)[0])
     observations, labels = [], []
     for step in range(env.num_steps):
         command = teacher.command(step)
-        label = to_canonical(command, ctrl_range)
+        label = teacher.label(step, command)
         observations.append(observation)
         labels.append(label)
         by_teacher = student is None or rng.random() < beta
-        action = label if by_teacher else student.act(observation)
+        plain = teacher.plan is None  # a plain student's action is the canonical command
+        if plain:
+            action = label if by_teacher else student.act(observation)
+        else:
+            if not by_teacher:
+                command = teacher.student_command(step, student.act(observation))
+            action = to_canonical(command, ctrl_range)
         if noise > 0:
             action = action + noise * rng.standard_normal(action.shape)
-        if not (by_teacher and noise == 0):
+        if noise > 0 or (plain and not by_teacher):
             command = canonical_to_actuator(action, ctrl_range)
         result, _, terminated, truncated, _ = env.step_command(command)
         observation = env.flatten(result)
@@ -313,7 +390,8 @@ def first_layer(actor: Actor, layout: ObservationLayout) -> tuple[torch.nn.Linea
 def folded_policy(policy: Policy, stats: Statistics) -> Policy:
     """A copy of ``policy`` on the CPU, trained on standardised observations, that reads raw
     ones: the standardisation folded into the first layer that reads the joints."""
-    folded = Policy(policy.layout, policy.network, copy.deepcopy(policy.actor).cpu().eval())
+    actor = copy.deepcopy(policy.actor).cpu().eval()
+    folded = Policy(policy.layout, policy.network, actor, policy.residual)
     linear, columns = first_layer(folded.actor, folded.layout)
     joints = joint_columns(policy.layout)
     with torch.no_grad():
@@ -377,10 +455,13 @@ def train_round(
             noise = torch.randn((config.batch_size, len(joints)), generator=generator)
             inputs[:, joints] += config.joint_noise * noise.to(device)
         mean, _ = actor(inputs)
-        error = (torch.tanh(mean[:, :-1]) - labels[batch, :-1]).square()
-        regression = (error * weights).mean()
-        pedal = F.binary_cross_entropy_with_logits(mean[:, -1], pedal_down[batch])
-        loss = regression + pedal
+        if config.residual_scale:  # corrections, the pedal's too (the plan's pedal is right)
+            loss = (torch.tanh(mean) - labels[batch]).square().mean()
+        else:
+            error = (torch.tanh(mean[:, :-1]) - labels[batch, :-1]).square()
+            regression = (error * weights).mean()
+            pedal = F.binary_cross_entropy_with_logits(mean[:, -1], pedal_down[batch])
+            loss = regression + pedal
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -456,6 +537,8 @@ class Distiller:
     ):
         self.config, self.out = config, Path(out)
         self.state_path = self.out / "state.pt"
+        if self.state_path.exists() and not resume:  # refused before any teacher searches
+            raise ConfigError(f"{self.out} already holds a run: pass --resume or a new --out")
         self.pieces = pieces_of(config.piece)
         self.evaluation = evaluation_subset(self.pieces, config.evaluation_pieces)
         self._kept: dict[str, tuple] = {}  # the evaluation pieces' envs, built once
@@ -463,14 +546,15 @@ class Distiller:
         self.policy = Policy.fresh(
             self.layout, config.network, config.seed, device=resolve_device(device)
         )
+        if config.residual_scale:  # starts as the plan, bit for bit
+            zero_correction(self.policy.actor)
+            self.policy.residual = Residual(config.residual_scale)
         # the weights' moving average: the student that plays, where the run keeps one
         self.average = copy.deepcopy(self.policy.actor) if config.average_decay > 0 else None
         self.stats: Statistics | None = None
         self.next_round, self.best_f1 = 0, -1.0
         self._best: Policy | None = None  # the best student of the round being played
         if self.state_path.exists():
-            if not resume:
-                raise ConfigError(f"{self.out} already holds a run: pass --resume or a new --out")
             self._load_state()
         self.data = [self._load_round(r) for r in range(self.next_round)]
 
@@ -480,7 +564,11 @@ class Distiller:
         if found is None:
             config = self.config
             wrapped = make_env(PIANO, piece, parse_options(config.env_options), config.seed)
-            found = (wrapped, Teacher(wrapped.unwrapped, piece, config.teacher))
+            offsets_file = self.out / "teachers" / f"{Path(piece).name}.npy"
+            teacher = Teacher(
+                wrapped.unwrapped, piece, config.teacher, config.residual_scale, offsets_file
+            )
+            found = (wrapped, teacher)
             if piece in self.evaluation:
                 self._kept[piece] = found
         return found
@@ -575,7 +663,7 @@ class Distiller:
         CPU, reading raw observations."""
         policy = self.policy
         if self.average is not None:
-            policy = Policy(policy.layout, policy.network, self.average)
+            policy = Policy(policy.layout, policy.network, self.average, policy.residual)
         return folded_policy(policy, self.stats)
 
     def _evaluate(self, index: int, updates: int) -> tuple[Policy, dict]:
@@ -636,7 +724,7 @@ class Distiller:
         }
         if self.average is not None:
             state["average"] = self.average.state_dict()
-        checkpoint.atomic_write(self.state_path, lambda file: torch.save(state, file))
+        checkpoint.atomic_torch_save(self.state_path, state)
 
     def _load_state(self) -> None:
         try:
@@ -711,8 +799,19 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
         default=defaults.average_decay,
         help="play, score and save a moving average of the weights (e.g. 0.999; 0: off)",
     )
-    parser.add_argument("--target-weighting", choices=WEIGHTINGS, default="std")
+    parser.add_argument(
+        "--target-weighting",
+        choices=WEIGHTINGS,
+        default=None,
+        help="default: std, and none for a residual student",
+    )
     parser.add_argument("--teacher", choices=("plan", "search"), default=defaults.teacher)
+    parser.add_argument(
+        "--residual-scale",
+        type=float,
+        default=defaults.residual_scale,
+        help="> 0: the student is a residual player over the expert's plan (e.g. 0.1)",
+    )
     parser.add_argument("--env-options", nargs="*", default=[], metavar="KEY=VALUE")
     parser.add_argument("--out", type=Path, required=True, help="the run's directory")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out")
@@ -735,8 +834,9 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
         joint_noise=args.joint_noise,
         noised_joints=args.noised_joints,
         average_decay=args.average_decay,
-        target_weighting=args.target_weighting,
+        target_weighting=args.target_weighting or ("none" if args.residual_scale else "std"),
         teacher=args.teacher,
+        residual_scale=args.residual_scale,
         env_options=tuple(args.env_options),
         seed=args.seed,
     )

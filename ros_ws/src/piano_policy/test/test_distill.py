@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 import torch
 
+from piano_eval.episodes import play_episode
 from piano_expert.expert import Expert
+from piano_policy.config import ConfigError
 from piano_policy.distill import (
     DistillConfig,
     Distiller,
@@ -24,6 +26,13 @@ from piano_policy.distill import (
 )
 from piano_policy.envs import PIANO, make_env
 from piano_policy.policy import Policy
+from piano_policy.residual import (
+    ExpertBase,
+    Residual,
+    corrected_command,
+    episode_trajectory,
+    zero_correction,
+)
 from piano_score.etudes import etude
 from piano_score.music import load_score
 from piano_score.notes import Note
@@ -39,8 +48,8 @@ TIMING = ("collect_s", "train_s", "eval_s", "cpu_s")
 class WatchedTeacher(Teacher):
     """The real teacher, noting the joint positions of every state it is asked about."""
 
-    def __init__(self, env, piece, kind):
-        super().__init__(env, piece, kind)
+    def __init__(self, env, piece, kind, residual_scale=0.0):
+        super().__init__(env, piece, kind, residual_scale)
         self.asked = []
 
     def command(self, step):
@@ -85,6 +94,71 @@ def test_labels_are_the_clean_teacher_commands_at_the_states_the_student_visits(
     clean_obs, clean_labels = record_episode(env, teacher, None, noise=0.0, beta=1.0, rng=rng)
     assert not np.array_equal(obs, clean_obs)
     assert np.abs(clean_labels).max() <= 1.0
+
+
+def test_a_residual_student_learns_the_teacher_s_correction_of_the_plan(
+    wrapped_env, small_network
+):
+    env = wrapped_env.unwrapped
+    teacher = WatchedTeacher(env, PIECE, "plan", residual_scale=0.5)
+    trajectory = episode_trajectory(PIECE, env.task.config)
+    offsets = np.zeros((len(trajectory) + 1, 2))
+    offsets[20:60, 0] = 0.02  # the right forearm 2 cm along, as a search might move it
+    teacher.base = ExpertBase(trajectory, env.physics, offsets)
+    student = Policy.fresh(wrapped_env.layout, small_network("rnn"), seed=1)
+    zero_correction(student.actor)
+    student.residual = Residual(0.5)
+    obs, labels = record_episode(env, teacher, student, 0.0, 0.5, np.random.default_rng(0))
+    assert len(labels) == env.num_steps == len(teacher.asked)
+    plan, shifted = Expert(trajectory, env.physics), Expert(trajectory, env.physics)
+    shifted.shift_forearms(offsets)
+    ctrl_range = env.physics.ctrl_range
+    clipped = 0
+    for (step, joints), label in zip(teacher.asked, labels, strict=True):
+        # the plan corrected by the label is the teacher's command at the state visited, where
+        # the correction is within the scale (the IK's other forearm moves fingers a lot)
+        corrected = corrected_command(plan.act(step, joints), label, 0.5, ctrl_range)
+        wanted = np.clip(shifted.act(step, joints), ctrl_range[:, 0], ctrl_range[:, 1])
+        within = np.abs(label) < 1
+        np.testing.assert_allclose(corrected[within], wanted[within], atol=1e-6)
+        clipped += (~within).sum()
+    assert clipped < 0.01 * labels.size
+    right_tx = list(env.physics.actuator_names).index("rh_forearm_tx")
+    assert np.array_equal(labels[:20], np.zeros_like(labels[:20]))  # the plan's own steps
+    assert labels[25:55, right_tx].min() > 0.06  # 2 cm is 0.066 of 0.5 half-ranges
+
+
+def test_a_search_teacher_reads_its_kept_offsets_and_refuses_damaged_ones(wrapped_env, tmp_path):
+    env = wrapped_env.unwrapped
+    trajectory = episode_trajectory(PIECE, env.task.config)
+    offsets = np.zeros((len(trajectory) + 1, 2))
+    offsets[30:50] = 0.01
+    kept = tmp_path / "teachers" / "twinkle.npy"
+    kept.parent.mkdir()
+    np.save(kept, offsets)
+    teacher = Teacher(env, PIECE, "search", offsets_file=kept)  # read, not searched again
+    env.reset(seed=0)
+    joints = env.physics.joint_positions
+    expected = ExpertBase(trajectory, env.physics, offsets).command(40, joints)
+    assert np.array_equal(teacher.command(40), expected)
+    assert not np.array_equal(expected, ExpertBase(trajectory, env.physics).command(40, joints))
+    kept.write_bytes(b"not an array")
+    with pytest.raises(ConfigError, match="holds no forearm offsets"):
+        Teacher(env, PIECE, "search", offsets_file=kept)
+    np.save(kept, offsets[:-5])
+    with pytest.raises(ConfigError, match="its own piece"):
+        Teacher(env, PIECE, "search", offsets_file=kept)
+
+
+def test_a_residual_student_of_the_plan_plays_the_plan(wrapped_env, small_network, tmp_path):
+    config = tiny_config(small_network, residual_scale=0.1, target_weighting="none")
+    rows = Distiller(config, tmp_path / "run").run(progress=False)
+    env = wrapped_env.unwrapped
+    expert = Expert(episode_trajectory(PIECE, env.task.config), env.physics)
+    expected = play_episode(env, expert, seed=0).scores()["key_f1"]
+    assert [float(r["key_f1"]) for r in rows] == [expected, expected]  # its corrections are 0
+    best = Policy.from_checkpoint(tmp_path / "run" / "best.pt")
+    assert best.residual.scale == 0.1 and best.residual.forearm_offsets is None
 
 
 @pytest.mark.parametrize("encoder", ["mlp", "rnn"])
@@ -248,6 +322,11 @@ def test_the_command_line_refuses_bad_settings_in_one_line(tmp_path, capsys):
         (["--piece", "no_such_piece"], "no_such_piece"),
         (["--noise", "-0.1"], "noise needs one or more scales >= 0"),
         (["--average-decay", "1"], "average_decay must be in [0, 1), got 1.0"),
+        (["--residual-scale", "3"], "the residual scale must be in (0, 2], got 3.0"),
+        (
+            ["--residual-scale", "0.1", "--target-weighting", "std"],
+            "weigh them alike (target_weighting none)",
+        ),
         *(
             [(["--device", "cuda"], "torch sees no CUDA device")]
             if not torch.cuda.is_available()

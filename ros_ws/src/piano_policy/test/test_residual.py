@@ -11,7 +11,7 @@ from piano_eval.metrics import precision_recall_f1
 from piano_expert.expert import Expert
 from piano_policy.checkpoint import CheckpointError
 from piano_policy.config import ConfigError
-from piano_policy.envs import PIANO, EnvSpecError, make_env
+from piano_policy.envs import PIANO, make_env
 from piano_policy.network_player import NetworkPlayer
 from piano_policy.networks import NetworkConfig
 from piano_policy.policy import Policy
@@ -53,6 +53,11 @@ def test_a_fresh_residual_plays_the_expert_s_episode_bit_for_bit(twinkle_opening
     assert np.array_equal(np.array(activations), episode.key_activation)
     assert episode.key_activation.any()  # the expert pressed keys: the comparison means something
     assert np.array_equal(residual_joints, piano.physics.joint_positions)
+
+    # the episode runner's player of a network plays a residual as the env does
+    player = make_env(PIANO, piece, {}, 0).unwrapped
+    played = play_episode(player, NetworkPlayer(policy, player), seed=0)
+    assert np.array_equal(played.key_activation, episode.key_activation)
 
 
 def test_a_fresh_residual_explores_gently_around_the_expert(twinkle_opening):
@@ -96,11 +101,11 @@ def test_a_residual_checkpoint_keeps_what_it_corrects_and_damage_is_refused(
     torch.save(payload, tmp_path / "bad.pt")
     with pytest.raises(CheckpointError, match="no valid residual description"):
         Policy.from_checkpoint(tmp_path / "bad.pt")
-    with pytest.raises(EnvSpecError, match="residual"):  # the plain runner cannot play it
-        NetworkPlayer(loaded, env.unwrapped)
     trajectory = episode_trajectory(str(twinkle_opening[0]), env.unwrapped.task.config)
     with pytest.raises(ConfigError, match="its own piece"):
         ExpertBase(trajectory, env.unwrapped.physics, offsets[:-3])
+    with pytest.raises(ConfigError, match="its own piece"):  # the runner's player refuses it too
+        NetworkPlayer(residual_policy(env, 0.25, offsets[:-3]), env.unwrapped)
 
 
 def test_train_learns_a_residual_that_starts_at_the_expert_s_f1(twinkle_opening, tmp_path):

@@ -114,6 +114,8 @@ class PianoTask:
                 f"{self.config.control_timestep}"
             )
         self.goals = None
+        self.trajectory = None
+        """the piece as the episode plays it (its initial silence prepended); None without one"""
         if trajectory is not None:
             if not math.isclose(trajectory.control_timestep, self.config.control_timestep):
                 raise ConfigError(
@@ -121,8 +123,9 @@ class PianoTask:
                     f"the task's {self.config.control_timestep}"
                 )
             buffer_frames = round(self.config.initial_buffer_time / self.config.control_timestep)
+            self.trajectory = prepend_silence(trajectory, buffer_frames)
             self.goals = GoalSequence(
-                prepend_silence(trajectory, buffer_frames),
+                self.trajectory,
                 self.config.n_steps_lookahead,
                 use_fingering=not self.config.ignore_fingering,
             )
