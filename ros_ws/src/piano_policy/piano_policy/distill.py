@@ -851,13 +851,15 @@ def main(argv=None) -> int:
         distiller = Distiller(config, out, resume, device)
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(json.dumps(to_dict(config), indent=2) + "\n")
-        rows = distiller.run()
+        distiller.run()
     except (ConfigError, EnvSpecError, checkpoint.CheckpointError, OSError) as error:
         print(f"distill: error: {error}", file=sys.stderr)
         return 2
-    best = max(rows, key=lambda row: float(row["key_f1"]))
+    # best.pt is the first of the best evaluations, mid-round ones included
+    best = max(distiller.metrics("evaluations.csv"), key=lambda row: float(row["key_f1"]))
     print(
-        f"distill: best round {best['round']}: key F1 {float(best['key_f1']):.3f} "
+        f"distill: best: round {best['round']} after {best['updates']} updates: "
+        f"key F1 {float(best['key_f1']):.3f} "
         f"(P {float(best['key_precision']):.3f}, R {float(best['key_recall']):.3f}); "
         f"{out / 'best.pt'}"
     )

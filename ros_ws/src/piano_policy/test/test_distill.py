@@ -1,5 +1,6 @@
 """DAgger distillation of the expert: labels, aggregation, checkpoints and resume, on Twinkle."""
 
+import csv
 import dataclasses
 from pathlib import Path
 
@@ -314,6 +315,21 @@ def test_the_weights_average_is_the_student_that_plays_and_is_saved(small_networ
     trained = folded_policy(distiller.policy, distiller.stats).act(probe)
     assert np.array_equal(saved, folded_policy(average, distiller.stats).act(probe))
     assert not np.allclose(saved, trained, atol=1e-4)
+
+
+def test_the_command_line_names_the_best_evaluation_that_best_pt_holds(tmp_path, capsys):
+    out = tmp_path / "run"
+    settings = ["--rounds", "1", "--episodes-per-round", "1", "--updates-per-round", "20"]
+    assert main([*settings, "--evaluations-per-round", "2", "--out", str(out)]) == 0
+    with (out / "evaluations.csv").open(newline="") as file:
+        rows = list(csv.DictReader(file))
+    assert [int(r["updates"]) for r in rows] == [10, 20]
+    best = max(rows, key=lambda r: float(r["key_f1"]))
+    printed = capsys.readouterr().out.strip().splitlines()[-1]
+    assert printed.startswith(
+        f"distill: best: round 0 after {best['updates']} updates: "
+        f"key F1 {float(best['key_f1']):.3f}"
+    )
 
 
 def test_the_command_line_refuses_bad_settings_in_one_line(tmp_path, capsys):

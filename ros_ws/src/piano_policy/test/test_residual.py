@@ -60,6 +60,29 @@ def test_a_fresh_residual_plays_the_expert_s_episode_bit_for_bit(twinkle_opening
     assert np.array_equal(played.key_activation, episode.key_activation)
 
 
+def test_a_correcting_residual_plays_in_the_episode_runner_as_in_its_env(twinkle_opening):
+    piece = str(twinkle_opening[0])
+    env = make_env(PIANO, piece, {}, 0, residual=Residual(0.1))
+    policy = residual_policy(env)
+    with torch.no_grad():  # a correction that depends on the observation
+        policy.actor.mean.weight.normal_(0.0, 0.05, generator=torch.Generator().manual_seed(0))
+    observation, _ = env.reset(seed=0)
+    activations, done = [], False
+    while not done:
+        observation, _, terminated, truncated, info = env.step(policy.act(observation))
+        activations.append(info["key_activation"])
+        done = terminated or truncated
+
+    piano = make_env(PIANO, piece, {}, 0).unwrapped
+    played = play_episode(piano, NetworkPlayer(policy, piano), seed=0)
+    assert np.array_equal(played.key_activation, np.array(activations))
+    expert = Expert(episode_trajectory(piece, piano.task.config), piano.physics)
+    other = make_env(PIANO, piece, {}, 0).unwrapped
+    play_episode(other, expert, seed=0)
+    # the correction moved the hands: the comparison is of something other than the expert
+    assert not np.allclose(other.physics.joint_positions, piano.physics.joint_positions)
+
+
 def test_a_fresh_residual_explores_gently_around_the_expert(twinkle_opening):
     env = make_env(PIANO, str(twinkle_opening[0]), {}, 0)
     policy = residual_policy(env)
