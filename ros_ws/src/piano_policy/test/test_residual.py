@@ -35,22 +35,28 @@ def residual_policy(env, scale=0.1, offsets=None, seed=0):
     return policy
 
 
-def test_a_fresh_residual_plays_the_expert_s_episode_bit_for_bit(twinkle_opening):
-    piece = str(twinkle_opening[0])
-    env = make_env(PIANO, piece, {}, 0, residual=Residual(0.1))
-    policy = residual_policy(env)
+def keys_played_in(env, policy) -> np.ndarray:
+    """The keys down after each step of one deterministic episode of ``policy`` in ``env``."""
     observation, _ = env.reset(seed=0)
     activations, done = [], False
     while not done:
         observation, _, terminated, truncated, info = env.step(policy.act(observation))
         activations.append(info["key_activation"])
         done = terminated or truncated
+    return np.array(activations)
+
+
+def test_a_fresh_residual_plays_the_expert_s_episode_bit_for_bit(twinkle_opening):
+    piece = str(twinkle_opening[0])
+    env = make_env(PIANO, piece, {}, 0, residual=Residual(0.1))
+    policy = residual_policy(env)
+    activations = keys_played_in(env, policy)
     residual_joints = env.unwrapped.physics.joint_positions.copy()
 
     piano = make_env(PIANO, piece, {}, 0).unwrapped
     expert = Expert(episode_trajectory(piece, piano.task.config), piano.physics)
     episode = play_episode(piano, expert, seed=0)
-    assert np.array_equal(np.array(activations), episode.key_activation)
+    assert np.array_equal(activations, episode.key_activation)
     assert episode.key_activation.any()  # the expert pressed keys: the comparison means something
     assert np.array_equal(residual_joints, piano.physics.joint_positions)
 
@@ -66,16 +72,11 @@ def test_a_correcting_residual_plays_in_the_episode_runner_as_in_its_env(twinkle
     policy = residual_policy(env)
     with torch.no_grad():  # a correction that depends on the observation
         policy.actor.mean.weight.normal_(0.0, 0.05, generator=torch.Generator().manual_seed(0))
-    observation, _ = env.reset(seed=0)
-    activations, done = [], False
-    while not done:
-        observation, _, terminated, truncated, info = env.step(policy.act(observation))
-        activations.append(info["key_activation"])
-        done = terminated or truncated
+    activations = keys_played_in(env, policy)
 
     piano = make_env(PIANO, piece, {}, 0).unwrapped
     played = play_episode(piano, NetworkPlayer(policy, piano), seed=0)
-    assert np.array_equal(played.key_activation, np.array(activations))
+    assert np.array_equal(played.key_activation, activations)
     expert = Expert(episode_trajectory(piece, piano.task.config), piano.physics)
     other = make_env(PIANO, piece, {}, 0).unwrapped
     play_episode(other, expert, seed=0)
