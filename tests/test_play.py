@@ -7,6 +7,8 @@ from pathlib import Path
 import yaml
 from PIL import Image
 
+from piano_policy import shipped
+
 
 def test_play_records_scores_and_replays_a_performance(graph, tmp_path, twinkle_opening):
     piece, steps = twinkle_opening
@@ -19,9 +21,12 @@ def test_play_records_scores_and_replays_a_performance(graph, tmp_path, twinkle_
     assert report["steps"] == steps and report["piece"] == "opening"
     assert report["key_f1"] > 0.5, report  # the expert plays most of the notes
     assert f"key F1 {report['key_f1']:.3f}" in result.stdout
-    # no trained network ships for this piece: the expert plays and says what it skipped
-    assert "no trained network ships for" in result.stdout
-    assert "[play] player: expert_node: expert planned 'opening'" in result.stdout
+    # no player of its own ships for this piece: the shipped generalist plays it
+    generalist = shipped.path(shipped.GENERALIST)
+    described = (
+        f"playing {generalist} (residual, scale 1, correcting the expert's plan of '{piece}')"
+    )
+    assert f"[play] player: policy_node: {described}" in result.stdout
     [bag] = [p for p in out.iterdir() if (p / "metadata.yaml").exists()]
     assert list(bag.glob("*.mcap"))
     metadata = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
@@ -66,6 +71,7 @@ def test_a_fresh_residual_checkpoint_plays_the_expert_s_performance(
                            timeout=300)  # fmt: skip
         assert result.returncode == 0, result.stdout + result.stderr
         reports[name], outputs[name] = json.loads((out / "report.json").read_text()), result.stdout
+    assert "[play] player: expert_node: expert planned 'opening'" in outputs["expert"]
     assert "player: policy_node: playing" in outputs["residual"]
     described = f"(residual, scale 0.1, correcting the expert's plan of '{piece}')"
     assert described in outputs["residual"]

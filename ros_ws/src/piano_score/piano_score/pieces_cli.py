@@ -113,6 +113,19 @@ def write_pieces(entries: list[Entry], skipped: list, out: Path) -> dict:
     return manifest
 
 
+def only_named(entries: list[Entry], names: list[str]) -> list[Entry]:
+    """The entries of the pieces named, in the split's order.
+
+    Raises:
+        ScoreError: a name is not a piece of the split.
+    """
+    found = {entry.score.name for entry in entries}
+    missing = [name for name in names if name not in found]
+    if missing:
+        raise ScoreError(f"--only: no piece {', '.join(missing)} in this split")
+    return [entry for entry in entries if entry.score.name in set(names)]
+
+
 def _table(manifest: dict) -> list[str]:
     lines = [f"{'piece':48s} {'seconds':>7s} {'notes':>5s} {'right':>5s} {'left':>5s} {'unr':>4s}"]
     for r in manifest["pieces"]:
@@ -138,6 +151,9 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--seconds", type=float, default=EXCERPT_SECONDS, help="length of a corpus excerpt"
     )
+    parser.add_argument(
+        "--only", nargs="+", default=None, metavar="NAME", help="write only these pieces"
+    )
     args = parser.parse_args(argv)
     train_only = {"--count": args.count, "--seed": args.seed, "--etude-share": args.etude_share}
     if args.split == HELDOUT:
@@ -158,6 +174,8 @@ def main(argv=None) -> int:
             )
         else:
             entries, skipped = heldout_entries(args.seconds)
+        if args.only is not None:
+            entries = only_named(entries, args.only)
         manifest = write_pieces(entries, skipped, args.out)
         print("\n".join(_table(manifest)))
         print(f"wrote {len(entries)} pieces to {args.out} ({len(skipped)} works skipped)")

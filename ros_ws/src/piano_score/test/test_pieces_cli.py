@@ -69,3 +69,27 @@ def test_held_out_takes_no_training_options_and_bad_options_are_one_line_errors(
         capsys.readouterr().err.strip() == "pieces: error: --etude-share must be in 0..1, got 2.0"
     )
     assert not (tmp_path / "bad").exists()
+
+
+def test_only_writes_the_pieces_named_and_refuses_a_name_not_in_the_split(tmp_path, capsys):
+    args = ["--split", "train", "--count", "4", "--seed", "1", "--seconds", "8"]
+    assert pieces_cli.main([*args, "--out", str(tmp_path / "all")]) == 0
+    names = [
+        r["name"]
+        for r in json.loads((tmp_path / "all" / pieces_cli.MANIFEST).read_text())["pieces"]
+    ]
+    chosen = [names[3], names[0]]
+    assert pieces_cli.main([*args, "--only", *chosen, "--out", str(tmp_path / "two")]) == 0
+    records = json.loads((tmp_path / "two" / pieces_cli.MANIFEST).read_text())["pieces"]
+    assert [r["name"] for r in records] == [names[0], names[3]]  # the split's order
+    for record in records:  # the same piece as in the whole split
+        assert (tmp_path / "two" / record["file"]).read_bytes() == (
+            tmp_path / "all" / record["file"]
+        ).read_bytes()
+    capsys.readouterr()
+    bad = [*args, "--only", names[0], "no_such_piece", "--out", str(tmp_path / "bad")]
+    assert pieces_cli.main(bad) == 2
+    assert capsys.readouterr().err.strip() == (
+        "pieces: error: --only: no piece no_such_piece in this split"
+    )
+    assert not (tmp_path / "bad").exists()
