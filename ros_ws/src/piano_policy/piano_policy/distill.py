@@ -12,7 +12,9 @@ The teacher (``piano_expert.expert.Expert``) acts from the step and the measured
 positions alone and keeps no state between calls, so any visited state can be relabelled. The
 ``search`` teacher plays one clean episode with ``piano_expert.forearm_search`` first and then
 keeps the forearm offsets it found: the expert with those offsets is as cheap as the plan and,
-on the search's path, plays exactly what the search played.
+on the search's path, plays exactly what the search played (its offsets are kept in the
+run's ``teachers/``). With ``residual_scale`` the student is a residual player over the plan
+(``piano_policy.residual``) and learns the teacher's command minus the plan's.
 
 The actor regresses its deterministic output tanh(mean) onto the teacher's canonical commands:
 the actuators are a linear map of canonical actions, so an error there is an error of the
@@ -265,13 +267,12 @@ class Teacher:
         )
         return np.clip(difference / self.residual_scale, -1.0, 1.0)
 
-    def student_command(self, step: int, action: np.ndarray) -> np.ndarray:
-        """The actuator command of a student's canonical ``action`` at ``step``."""
-        ctrl_range = self.env.physics.ctrl_range
-        if self.plan is None:
-            return canonical_to_actuator(action, ctrl_range)
+    def corrected_plan(self, step: int, correction: np.ndarray) -> np.ndarray:
+        """The plan's actuator command at ``step`` corrected by a residual student's action."""
         plan = self.plan.command(step, self.env.physics.joint_positions)
-        return corrected_command(plan, action, self.residual_scale, ctrl_range)
+        return corrected_command(
+            plan, correction, self.residual_scale, self.env.physics.ctrl_range
+        )
 
 
 def teacher_offsets(env, piece: str, file: Path | None) -> np.ndarray:
@@ -316,7 +317,7 @@ def record_episode(
             action = label if by_teacher else student.act(observation)
         else:
             if not by_teacher:
-                command = teacher.student_command(step, student.act(observation))
+                command = teacher.corrected_plan(step, student.act(observation))
             action = to_canonical(command, ctrl_range)
         if noise > 0:
             action = action + noise * rng.standard_normal(action.shape)
