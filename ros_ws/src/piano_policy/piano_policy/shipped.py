@@ -6,7 +6,7 @@ and figures. ``PIECES`` names the piece each per-piece player was trained on; a 
 one plays with the generalist where one ships.
 
     ros2 run piano_policy shipped            # the players, their pieces and cards
-    ros2 run piano_policy shipped twinkle    # the checkpoint file of one
+    ros2 run piano_policy shipped twinkle_student    # the checkpoint file of one
 """
 
 import sys
@@ -15,7 +15,7 @@ from pathlib import Path
 DIRECTORY = Path(__file__).resolve().parent / "data" / "checkpoints"
 PIECES = {
     "fur_elise": "fur_elise_cloned",
-    "twinkle": "twinkle_refined",
+    "twinkle": "twinkle_joint_noise_student",
     "c_major_scale_one_hand": "c_major_scale_one_hand_student",
     "c_major_scale_two_hands": "c_major_scale_two_hands_refined",
     "d_major_scale_one_hand": "d_major_scale_one_hand_student",

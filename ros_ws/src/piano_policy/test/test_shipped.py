@@ -13,11 +13,12 @@ MAX_BYTES = 5 * 1024 * 1024
 def test_every_shipped_player_loads_for_its_piece_and_has_a_model_card():
     installed = shipped.available()
     assert installed, "no player ships"
+    pieces = {name: piece for piece, name in shipped.PIECES.items()}
     for piece, name in shipped.PIECES.items():
         assert name in installed, f"{piece}'s player {name} is not installed"
-        checkpoint = installed[name]
+    for name, checkpoint in installed.items():  # the generalist, and players no piece defaults to
         assert checkpoint.stat().st_size <= MAX_BYTES
-        layout = make_env(PIANO, piece, {}, 0).layout
+        layout = make_env(PIANO, pieces.get(name, "twinkle"), {}, 0).layout
         policy = Policy.from_checkpoint(checkpoint, layout=layout)  # reads the piece's env
         card = checkpoint.with_suffix(".md").read_text()
         for section in ("## Command", "## Figures", "seed", "CPU"):
