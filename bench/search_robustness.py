@@ -33,17 +33,7 @@ import torch  # noqa: E402
 
 from piano_eval.episodes import play_episode  # noqa: E402
 from piano_policy.envs import PIANO, make_env  # noqa: E402
-from piano_policy.residual import ExpertBase, episode_trajectory, search_offsets  # noqa: E402
-
-
-class _Played:
-    """The expert's plan with the given forearm offsets (None: the plan) as a player."""
-
-    def __init__(self, trajectory, physics, offsets):
-        self.base = ExpertBase(trajectory, physics, offsets)
-
-    def act(self, step, joint_positions):
-        return self.base.command(step, joint_positions)
+from piano_policy.residual import ExpertBase, search_offsets  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -58,7 +48,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     env = make_env(PIANO, args.piece, {}, seed=0).unwrapped
-    trajectory = episode_trajectory(args.piece, env.task.config)
+    trajectory = env.task.trajectory
     offsets = (
         np.load(args.offsets) if args.offsets is not None else search_offsets(env, args.piece)
     )
@@ -66,8 +56,8 @@ def main(argv=None) -> int:
     rows = []
 
     def play(name, played_offsets):
-        scores = play_episode(env, _Played(trajectory, env.physics, played_offsets), seed=0)
-        scores = scores.scores()
+        player = ExpertBase(trajectory, env.physics, played_offsets).expert
+        scores = play_episode(env, player, seed=0).scores()
         row = {"row": name, **{k: scores[k] for k in ("key_f1", "key_precision", "key_recall")}}
         rows.append(row)
         print(

@@ -74,7 +74,6 @@ from piano_policy.residual import (
     ExpertBase,
     Residual,
     corrected_command,
-    episode_trajectory,
     search_offsets,
     zero_correction,
 )
@@ -237,7 +236,7 @@ class Teacher:
         offsets_file: Path | None = None,
     ):
         self.env = env
-        trajectory = episode_trajectory(piece, env.task.config)
+        trajectory = env.task.trajectory
         offsets = teacher_offsets(env, piece, offsets_file) if kind == "search" else None
         # the expert a residual player of the same teacher corrects
         self.base = ExpertBase(trajectory, env.physics, offsets)
@@ -254,25 +253,24 @@ class Teacher:
         """The actuator command (A,) for the env's current state at ``step``."""
         return self.base.command(step, self.env.physics.joint_positions)
 
-    def label(self, step: int, command: np.ndarray) -> np.ndarray:
-        """What the student learns for the teacher's ``command`` at ``step``: the canonical
-        command, or a residual's correction of the plan's command at the same state (the
-        difference of the two canonical commands over the scale, clipped to [-1, 1])."""
-        ctrl_range = self.env.physics.ctrl_range
+    def plan_command(self, step: int) -> np.ndarray | None:
+        """The plan's actuator command (A,) for the env's current state at ``step``, which a
+        residual student corrects; None for a plain student."""
         if self.plan is None:
+            return None
+        return self.plan.command(step, self.env.physics.joint_positions)
+
+    def label(self, command: np.ndarray, plan: np.ndarray | None) -> np.ndarray:
+        """What the student learns for the teacher's ``command``: the canonical command, or a
+        residual's correction of the ``plan``'s command at the same state (the difference of
+        the two canonical commands over the scale, clipped to [-1, 1])."""
+        ctrl_range = self.env.physics.ctrl_range
+        if plan is None:
             return to_canonical(command, ctrl_range)
-        plan = self.plan.command(step, self.env.physics.joint_positions)
         difference = actuator_to_canonical(command, ctrl_range) - actuator_to_canonical(
             plan, ctrl_range
         )
         return np.clip(difference / self.residual_scale, -1.0, 1.0)
-
-    def corrected_plan(self, step: int, correction: np.ndarray) -> np.ndarray:
-        """The plan's actuator command at ``step`` corrected by a residual student's action."""
-        plan = self.plan.command(step, self.env.physics.joint_positions)
-        return corrected_command(
-            plan, correction, self.residual_scale, self.env.physics.ctrl_range
-        )
 
 
 def teacher_offsets(env, piece: str, file: Path | None) -> np.ndarray:
@@ -307,17 +305,18 @@ def record_episode(
     observation = env.flatten(env.reset(seed=0)[0])
     observations, labels = [], []
     for step in range(env.num_steps):
-        command = teacher.command(step)
-        label = teacher.label(step, command)
+        command, plan = teacher.command(step), teacher.plan_command(step)
+        label = teacher.label(command, plan)
         observations.append(observation)
         labels.append(label)
         by_teacher = student is None or rng.random() < beta
-        plain = teacher.plan is None  # a plain student's action is the canonical command
+        plain = plan is None  # a plain student's action is the canonical command
         if plain:
             action = label if by_teacher else student.act(observation)
         else:
             if not by_teacher:
-                command = teacher.corrected_plan(step, student.act(observation))
+                correction = student.act(observation)
+                command = corrected_command(plan, correction, teacher.residual_scale, ctrl_range)
             action = to_canonical(command, ctrl_range)
         if noise > 0:
             action = action + noise * rng.standard_normal(action.shape)
