@@ -108,6 +108,7 @@ class Recorder(Node):
         self._skipped_topics: set[str] = set()
         self._seen_nodes: set[str] = set()
         self._recorded: list[tuple[str, object]] = []
+        self._heard: set[str] = set()  # the recorded topics a message has come from
         self._held: list[tuple[int, int, str, bytes, int]] = []  # taken, not yet written
         self.parameters = ParameterReader(self.context)
         self.discover()
@@ -147,6 +148,11 @@ class Recorder(Node):
                         (info["received_timestamp"], info["source_timestamp"], topic, data,
                          sequence)
                     )  # fmt: skip
+                    if topic not in self._heard:
+                        self._heard.add(topic)
+                        # what a graph waits for before it stops a late-found publisher:
+                        # its kept history reaches a new subscription after discovery does
+                        self.get_logger().info(f"first message on {topic}")
         self._held.sort(key=lambda held: held[0])
         ready = len(self._held) if everything else _count_before(self._held, cutoff)
         for log_time, publish_time, topic, data, sequence in self._held[:ready]:

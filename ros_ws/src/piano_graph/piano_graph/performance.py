@@ -79,13 +79,14 @@ def perform(
         if recorder is not None:
             # The recorder subscribes to a topic once discovery shows it, which on a loaded
             # machine can come after a short episode ended; the step streams keep their
-            # history for a late listener, so the graph stays up until it has them all.
+            # history for a late listener, which it gets only once the publisher has matched
+            # the new subscription, so the graph stays up until a message of each has come.
             streams = graph_topics(arguments.get("namespace", "/"))
             wait_for(
-                lambda: all(f"recording {t} (" in recorder.output for t in streams),
+                lambda: all(f"first message on {t}\n" in recorder.output for t in streams),
                 launched,
                 RECORDER_TIMEOUT,
-                f"recording of all of {', '.join(streams)}",
+                f"message recorded on each of {', '.join(streams)}",
             )
     except PerformanceError as error:
         logs = ", ".join(str(p.log_path) for p in launched)
