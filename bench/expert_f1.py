@@ -7,13 +7,15 @@ environment (``piano_sim.env.make_env``, default options) through
 skips (no finger can play them).
 
 With ``--search`` the expert's forearm commands are searched through a copy of the simulation
-as it plays (``piano_expert.forearm_search``, about 50 simulated steps per step played).
+as it plays (``piano_expert.forearm_search``, about 50 simulated steps per step played);
+``--search-setting NAME=VALUE ...`` changes its ``SearchConfig`` (e.g. ``samples=24``).
 
-Usage: python bench/expert_f1.py [--pieces twinkle fur_elise ...] [--search] [--jobs N]
-       [--json OUT.json]
+Usage: python bench/expert_f1.py [--pieces twinkle fur_elise ...] [--search]
+       [--search-setting NAME=VALUE ...] [--jobs N] [--json OUT.json]
 """
 
 import argparse
+import dataclasses
 import functools
 import json
 import multiprocessing
@@ -29,7 +31,7 @@ for _package in ("piano_sim", "piano_score", "piano_eval", "piano_expert"):
 
 from piano_eval.episodes import play_episode  # noqa: E402
 from piano_expert.expert import Expert  # noqa: E402
-from piano_expert.forearm_search import ForearmSearch  # noqa: E402
+from piano_expert.forearm_search import ForearmSearch, SearchConfig  # noqa: E402
 from piano_score.music import load_score, repertoire  # noqa: E402
 from piano_sim.env import make_env  # noqa: E402
 
@@ -52,14 +54,26 @@ def _cell(value) -> str:
     return f"{value:9d}" if isinstance(value, int) else f"{value:9.3f}"
 
 
-def score_piece(piece: str, search: bool = False) -> dict:
-    """Plays ``piece`` once with the expert (its forearms searched if ``search``); its key and
-    sustain P/R/F1, the notes it skipped and timings."""
+def search_config(settings: list[str]) -> SearchConfig:
+    """The ``SearchConfig`` of NAME=VALUE settings, each value of its field's type."""
+    types = {field.name: type(field.default) for field in dataclasses.fields(SearchConfig)}
+    values = {}
+    for setting in settings:
+        name, _, value = setting.partition("=")
+        if name not in types or not value:
+            raise SystemExit(f"expert_f1: {setting!r} is not NAME=VALUE of {', '.join(types)}")
+        values[name] = types[name](value)
+    return SearchConfig(**values)
+
+
+def score_piece(piece: str, search: SearchConfig | None = None) -> dict:
+    """Plays ``piece`` once with the expert (its forearms searched with ``search`` unless
+    None); its key and sustain P/R/F1, the notes it skipped and timings."""
     trajectory = load_score(piece).trajectory()
     env = make_env(trajectory, seed=0)
     start = time.perf_counter()
     expert = Expert(trajectory, env.physics)
-    player = ForearmSearch(expert, env.physics) if search else expert
+    player = expert if search is None else ForearmSearch(expert, env.physics, search)
     planned = time.perf_counter()
     episode = play_episode(env, player, seed=0)
     played = time.perf_counter()
@@ -77,14 +91,18 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pieces", nargs="+", default=None, help="default: the repertoire")
     parser.add_argument("--search", action="store_true", help="search the forearm commands")
+    parser.add_argument(
+        "--search-setting", nargs="+", default=[], metavar="NAME=VALUE", help="SearchConfig"
+    )
     parser.add_argument("--jobs", type=int, default=1, help="pieces played at once")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     args = parser.parse_args(argv)
     pieces = args.pieces or repertoire()
+    search = search_config(args.search_setting) if args.search else None
     results = {}
     print(f"{'piece':28s}" + "".join(f"{name:>9s}" for name, _ in _COLUMNS))
     with multiprocessing.Pool(args.jobs) as pool:
-        scores = pool.imap(functools.partial(score_piece, search=args.search), pieces)
+        scores = pool.imap(functools.partial(score_piece, search=search), pieces)
         for piece, result in zip(pieces, scores, strict=True):
             results[piece] = result
             print(f"{piece:28s}" + "".join(_cell(result[k]) for _, k in _COLUMNS), flush=True)

@@ -49,9 +49,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     env = make_env(PIANO, args.piece, {}, seed=0).unwrapped
     trajectory = env.task.trajectory
-    offsets = (
-        np.load(args.offsets) if args.offsets is not None else search_offsets(env, args.piece)
-    )
+    offsets = np.load(args.offsets) if args.offsets is not None else search_offsets(env)
     rng = np.random.default_rng(args.seed)
     rows = []
 

@@ -38,10 +38,9 @@ def assess_piece(piece: str, checkpoint: str | None) -> dict:
     """One deterministic episode of ``piece`` by the checkpoint (the expert if None): its
     scores, the notes the expert skips, the steps and the wall seconds."""
     from piano_expert.expert import Expert
-    from piano_policy.residual import episode_trajectory
 
     env = make_env(PIANO, piece, {}, seed=0).unwrapped
-    expert = Expert(episode_trajectory(piece, env.task.config), env.physics)
+    expert = Expert(env.task.trajectory, env.physics)
     player = expert if checkpoint is None else NetworkPlayer.from_checkpoint(checkpoint, env)
     started = time.perf_counter()
     episode = play_episode(env, player, seed=0)

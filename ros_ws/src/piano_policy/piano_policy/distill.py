@@ -281,7 +281,7 @@ def teacher_offsets(env, piece: str, file: Path | None) -> np.ndarray:
             return np.load(file, allow_pickle=False)
         except (OSError, ValueError) as error:
             raise ConfigError(f"{file} holds no forearm offsets: {error}") from None
-    offsets = search_offsets(env, piece)
+    offsets = search_offsets(env)
     if file is not None:
         checkpoint.atomic_write(file, lambda stream: np.save(stream, offsets))
     return offsets

@@ -153,7 +153,7 @@ def make_env(
         raise EnvSpecError(f"a residual player corrects the piano expert, not a {spec!r} env")
     from piano_policy.residual import ResidualEnv
 
-    return ResidualEnv(env, piece, residual, index)
+    return ResidualEnv(env, residual, index)
 
 
 class EnvBatch:

@@ -110,26 +110,14 @@ class ExpertBase:
         return self.expert.act(step, joint_positions)
 
 
-def episode_trajectory(piece: str, task_config):
-    """The trajectory of ``piece`` as the piano env's episode plays it (initial silence
-    prepended)."""
-    from piano_sim.env import load_trajectory
-    from piano_sim.goal import prepend_silence
-
-    trajectory = load_trajectory(piece, task_config.control_timestep)
-    silence = round(task_config.initial_buffer_time / task_config.control_timestep)
-    return prepend_silence(trajectory, silence)
-
-
-def search_offsets(env, piece: str) -> np.ndarray:
+def search_offsets(env) -> np.ndarray:
     """The forearm offsets ``piano_expert.forearm_search`` finds in one clean episode of
     ``env`` (a ``piano_sim.env.PianoEnv``), seed 0."""
     from piano_eval.episodes import play_episode
     from piano_expert.expert import Expert
     from piano_expert.forearm_search import ForearmSearch
 
-    trajectory = episode_trajectory(piece, env.task.config)
-    search = ForearmSearch(Expert(trajectory, env.physics), env.physics)
+    search = ForearmSearch(Expert(env.task.trajectory, env.physics), env.physics)
     play_episode(env, search, seed=0)
     return np.asarray(search.offsets, dtype=np.float64)
 
@@ -139,16 +127,15 @@ class ResidualEnv(CanonicalEnv):
 
     Args:
         env: the ``piano_sim.env.PianoEnv``.
-        piece: its piece.
         residual: the scale and the expert corrected.
         index: as :class:`~piano_policy.envs.CanonicalEnv`.
     """
 
-    def __init__(self, env, piece: str, residual: Residual, index: int = 0):
+    def __init__(self, env, residual: Residual, index: int = 0):
         super().__init__(env, index)
         self.residual = residual
-        trajectory = episode_trajectory(piece, env.unwrapped.task.config)
-        self.base = ExpertBase(trajectory, env.unwrapped.physics, residual.forearm_offsets)
+        piano = env.unwrapped
+        self.base = ExpertBase(piano.task.trajectory, piano.physics, residual.forearm_offsets)
 
     def step(self, action):
         piano = self.env.unwrapped

@@ -200,7 +200,7 @@ class Trainer:
         offsets = None
         if config.residual_teacher == "search":
             env = make_env(config.env, config.piece, options, config.seed)
-            offsets = search_offsets(env.unwrapped, config.piece)
+            offsets = search_offsets(env.unwrapped)
             env.close()
         return Residual(config.residual_scale, offsets)
 

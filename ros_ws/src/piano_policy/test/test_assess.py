@@ -11,7 +11,6 @@ from piano_policy.assess import main
 from piano_policy.envs import PIANO, make_env
 from piano_policy.network_player import NetworkPlayer
 from piano_policy.policy import Policy
-from piano_policy.residual import episode_trajectory
 from piano_score.etudes import etude
 from piano_score.pieces_cli import Entry, write_pieces
 
@@ -35,7 +34,7 @@ def test_the_expert_and_a_checkpoint_score_as_their_own_episodes(pieces, small_n
     for who, player_of in (
         (
             ["--expert"],
-            lambda piano, file: Expert(episode_trajectory(file, piano.task.config), piano.physics),
+            lambda piano, file: Expert(piano.task.trajectory, piano.physics),
         ),
         (
             ["--checkpoint", str(tmp_path / "actor.pt")],

@@ -31,7 +31,6 @@ from piano_policy.residual import (
     ExpertBase,
     Residual,
     corrected_command,
-    episode_trajectory,
     zero_correction,
 )
 from piano_score.etudes import etude
@@ -102,7 +101,7 @@ def test_a_residual_student_learns_the_teacher_s_correction_of_the_plan(
 ):
     env = wrapped_env.unwrapped
     teacher = WatchedTeacher(env, PIECE, "plan", residual_scale=0.5)
-    trajectory = episode_trajectory(PIECE, env.task.config)
+    trajectory = env.task.trajectory
     offsets = np.zeros((len(trajectory) + 1, 2))
     offsets[20:60, 0] = 0.02  # the right forearm 2 cm along, as a search might move it
     teacher.base = ExpertBase(trajectory, env.physics, offsets)
@@ -131,7 +130,7 @@ def test_a_residual_student_learns_the_teacher_s_correction_of_the_plan(
 
 def test_a_search_teacher_reads_its_kept_offsets_and_refuses_damaged_ones(wrapped_env, tmp_path):
     env = wrapped_env.unwrapped
-    trajectory = episode_trajectory(PIECE, env.task.config)
+    trajectory = env.task.trajectory
     offsets = np.zeros((len(trajectory) + 1, 2))
     offsets[30:50] = 0.01
     kept = tmp_path / "teachers" / "twinkle.npy"
@@ -155,7 +154,7 @@ def test_a_residual_student_of_the_plan_plays_the_plan(wrapped_env, small_networ
     config = tiny_config(small_network, residual_scale=0.1, target_weighting="none")
     rows = Distiller(config, tmp_path / "run").run(progress=False)
     env = wrapped_env.unwrapped
-    expert = Expert(episode_trajectory(PIECE, env.task.config), env.physics)
+    expert = Expert(env.task.trajectory, env.physics)
     expected = play_episode(env, expert, seed=0).scores()["key_f1"]
     assert [float(r["key_f1"]) for r in rows] == [expected, expected]  # its corrections are 0
     best = Policy.from_checkpoint(tmp_path / "run" / "best.pt")

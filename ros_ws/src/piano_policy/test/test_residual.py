@@ -20,7 +20,6 @@ from piano_policy.residual import (
     ExpertBase,
     Residual,
     corrected_command,
-    episode_trajectory,
     zero_correction,
 )
 from piano_policy.train import TrainConfig, train
@@ -54,7 +53,7 @@ def test_a_fresh_residual_plays_the_expert_s_episode_bit_for_bit(twinkle_opening
     residual_joints = env.unwrapped.physics.joint_positions.copy()
 
     piano = make_env(PIANO, piece, {}, 0).unwrapped
-    expert = Expert(episode_trajectory(piece, piano.task.config), piano.physics)
+    expert = Expert(piano.task.trajectory, piano.physics)
     episode = play_episode(piano, expert, seed=0)
     assert np.array_equal(activations, episode.key_activation)
     assert episode.key_activation.any()  # the expert pressed keys: the comparison means something
@@ -77,7 +76,7 @@ def test_a_correcting_residual_plays_in_the_episode_runner_as_in_its_env(twinkle
     piano = make_env(PIANO, piece, {}, 0).unwrapped
     played = play_episode(piano, NetworkPlayer(policy, piano), seed=0)
     assert np.array_equal(played.key_activation, activations)
-    expert = Expert(episode_trajectory(piece, piano.task.config), piano.physics)
+    expert = Expert(piano.task.trajectory, piano.physics)
     other = make_env(PIANO, piece, {}, 0).unwrapped
     play_episode(other, expert, seed=0)
     # the correction moved the hands: the comparison is of something other than the expert
@@ -125,7 +124,7 @@ def test_a_residual_checkpoint_keeps_what_it_corrects_and_damage_is_refused(
     torch.save(payload, tmp_path / "bad.pt")
     with pytest.raises(CheckpointError, match="no valid residual description"):
         Policy.from_checkpoint(tmp_path / "bad.pt")
-    trajectory = episode_trajectory(str(twinkle_opening[0]), env.unwrapped.task.config)
+    trajectory = env.unwrapped.task.trajectory
     with pytest.raises(ConfigError, match="its own piece"):
         ExpertBase(trajectory, env.unwrapped.physics, offsets[:-3])
     with pytest.raises(ConfigError, match="its own piece"):  # the runner's player refuses it too
@@ -152,7 +151,7 @@ def test_train_learns_a_residual_that_starts_at_the_expert_s_f1(twinkle_opening,
     # before any update it plays the expert's episode: the expert's key F1 (train's eval seed
     # is another, but the piano env's episodes do not depend on it without a hand offset)
     piano = make_env(PIANO, config.piece, {}, 0).unwrapped
-    trajectory = episode_trajectory(config.piece, piano.task.config)
+    trajectory = piano.task.trajectory
     episode = play_episode(piano, Expert(trajectory, piano.physics), seed=0)
     expected = precision_recall_f1(trajectory.keys, episode.key_activation)[2]
     assert float(first["key_f1"]) == pytest.approx(expected, abs=1e-12)
