@@ -196,14 +196,11 @@ def test_checkpoint_swap_between_steps_and_refusals(graph, ros_node, env, tmp_pa
     assert node.popen.poll() is None
 
 
-def start_graph(graph, piece, *sim_args, policy_args=(), before_sim=None):
-    """Score, policy and sim nodes playing `piece`: the policy node (seed 3). `before_sim`,
-    where given, is called once the policy node has started and before the sim starts."""
+def start_graph(graph, piece, *sim_args, policy_args=()):
+    """Score, policy and sim nodes playing `piece`: the policy node (seed 3)."""
     graph.ros2("run", "piano_score", "score_node", "--ros-args", "-p", f"piece:={piece}")
     policy = graph.ros2("run", "piano_policy", "policy_node", "--ros-args", "-p", "seed:=3",
                         *policy_args)  # fmt: skip
-    if before_sim is not None:
-        before_sim()
     sim = graph.ros2("run", "piano_sim", "sim_node", "--ros-args", *sim_args)
     return policy, sim
 
@@ -282,22 +279,21 @@ def test_the_node_holds_its_commands_while_told_and_the_sim_waits(graph, ros_nod
     from piano_interfaces.msg import EpisodeEvent, HandCommand, RewardTerms
 
     short = _truncated_piece(graph.tmp_path / "short.mid", 20)
-    hold = ros_node.create_publisher(Bool, "/learner/hold", EPISODE_QOS)
-    hold.publish(Bool(data=True))  # latched: the node learns it whenever it joins
     commands = listen(ros_node, HandCommand, "/piano/command")
     rewards = listen(ros_node, RewardTerms, "/piano/reward")
     events = listen(ros_node, EpisodeEvent, "/piano/episode")
-
-    def hold_reaches_the_node():  # before any state does: the sim starts after it
-        assert ros_node.spin_until(lambda: hold.get_subscription_count() > 0, timeout=60)
-        ros_node.spin_until(lambda: False, timeout=2.0)
-
     policy, sim = start_graph(graph, graph.tmp_path / "short.mid", "-p", "max_episodes:=1",
-                              policy_args=("-p", "hold_topic:=/learner/hold"),
-                              before_sim=hold_reaches_the_node)  # fmt: skip
+                              policy_args=("-p", "hold_topic:=/learner/hold"))  # fmt: skip
     assert ros_node.spin_until(lambda: events, timeout=60), sim.output  # the episode started
-    # held: the state of step 0 is published again and again (republish_period 1 s), unanswered
+    # no word on the hold topic yet: held, the state of step 0 published again and again
+    # (republish_period 1 s) and unanswered
     ros_node.spin_until(lambda: False, timeout=3.0)
+    assert commands == [] and rewards == [], policy.output
+    assert "holding the commands until /learner/hold says" in policy.output
+    hold = ros_node.create_publisher(Bool, "/learner/hold", EPISODE_QOS)
+    hold.publish(Bool(data=True))  # latched: the node learns it whenever discovery matches it
+    assert ros_node.spin_until(lambda: hold.get_subscription_count() > 0, timeout=60)
+    ros_node.spin_until(lambda: False, timeout=2.0)
     assert commands == [] and rewards == [], policy.output
     hold.publish(Bool(data=False))
     assert ros_node.spin_until(

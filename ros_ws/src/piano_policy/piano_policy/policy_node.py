@@ -72,7 +72,8 @@ class PolicyNodeConfig:
     follow: str = ""
     """A std_msgs/String topic of checkpoint paths to load as they come (e.g. the learner's)."""
     hold_topic: str = ""
-    """A std_msgs/Bool topic: no command goes out while its last value is True; empty: none."""
+    """A std_msgs/Bool topic: no command goes out while its last value is True, nor before its
+    first value (the holder's word may come after the first states); empty: none."""
 
     def __post_init__(self):
         if self.lookahead < 0:
@@ -130,7 +131,9 @@ class PolicyNode(Node):
         self.generator = torch.Generator().manual_seed(self.config.seed)
         self.last_answer = None
         self.warned_episodes = set()
-        self.holding = False
+        # Held until the topic's first word: discovery may bring the latched hold after the
+        # sim's first states, and a command that slips out then breaks the hold.
+        self.holding = bool(self.config.hold_topic)
         self.held = []  # commands answered while holding, in order
         self.publisher = create_player_endpoints(
             self, self.on_joints, self.on_keyboard, self.on_goal
@@ -144,6 +147,7 @@ class PolicyNode(Node):
             self.create_subscription(
                 Bool, self.config.hold_topic, self.on_hold, ros_graph.EPISODE_QOS
             )
+            self.get_logger().info(f"holding the commands until {self.config.hold_topic} says")
         self.add_on_set_parameters_callback(self.on_set_parameters)
 
     # Checkpoints.
