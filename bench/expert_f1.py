@@ -15,7 +15,6 @@ Usage: python bench/expert_f1.py [--pieces twinkle fur_elise ...] [--search]
 """
 
 import argparse
-import dataclasses
 import functools
 import json
 import multiprocessing
@@ -54,18 +53,6 @@ def _cell(value) -> str:
     return f"{value:9d}" if isinstance(value, int) else f"{value:9.3f}"
 
 
-def search_config(settings: list[str]) -> SearchConfig:
-    """The ``SearchConfig`` of NAME=VALUE settings, each value of its field's type."""
-    types = {field.name: type(field.default) for field in dataclasses.fields(SearchConfig)}
-    values = {}
-    for setting in settings:
-        name, _, value = setting.partition("=")
-        if name not in types or not value:
-            raise SystemExit(f"expert_f1: {setting!r} is not NAME=VALUE of {', '.join(types)}")
-        values[name] = types[name](value)
-    return SearchConfig(**values)
-
-
 def score_piece(piece: str, search: SearchConfig | None = None) -> dict:
     """Plays ``piece`` once with the expert (its forearms searched with ``search`` unless
     None); its key and sustain P/R/F1, the notes it skipped and timings."""
@@ -98,7 +85,7 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     args = parser.parse_args(argv)
     pieces = args.pieces or repertoire()
-    search = search_config(args.search_setting) if args.search else None
+    search = SearchConfig.from_settings(args.search_setting) if args.search else None
     results = {}
     print(f"{'piece':28s}" + "".join(f"{name:>9s}" for name, _ in _COLUMNS))
     with multiprocessing.Pool(args.jobs) as pool:

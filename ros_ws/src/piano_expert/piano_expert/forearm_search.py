@@ -9,7 +9,11 @@ rounds, drawn around the best so far), plays each candidate with the expert from
 its own copy of the scene through the window and ``extra`` steps beyond, and keeps the offsets
 whose steps score the highest mean key F1 (the evaluation's per-frame F1), the unchanged plan
 included: a window never scores less than the expert's own on the copy. A window the plan
-plays perfectly is not searched.
+plays perfectly is not searched. With ``robust_rollouts`` R > 0 a candidate scores the mean of
+R + 1 plays: as given, and with its offsets moved by N(0, ``robust_noise``²) at every step
+(the same moves for every candidate of a window, drawn apart from the candidates, so R changes
+none of them), so that it wins by a gain that survives a player which does not reproduce it
+to the last bit.
 
 The search needs the full state of the simulation (``PianoPhysics.snapshot``), so it plays
 in-process only. The copy predicts exactly what the played simulation will do when it applies
@@ -18,6 +22,7 @@ bits makes the predictions drift, the closed loop being chaotic, which is why th
 starts again from the measured state every window instead of replaying a rehearsal.
 """
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,13 +53,41 @@ class SearchConfig:
     """Least standard deviation (m) of the next round's offsets, so that it keeps exploring."""
     seed: int = 0
     """Seeds the candidates' generator: the same seed plays the same episode."""
+    robust_rollouts: int = 0
+    """Plays per candidate besides the unmoved one, its offsets moved by robust_noise."""
+    robust_noise: float = 0.002
+    """Standard deviation (m) of those moves, drawn per step and hand."""
+
+    @classmethod
+    def from_settings(cls, settings) -> "SearchConfig":
+        """The config of NAME=VALUE strings (e.g. "samples=24"), each value of its field's
+        type; the defaults elsewhere.
+
+        Raises:
+            ExpertError: a setting names no field or has no value of its type.
+        """
+        types = {field.name: type(field.default) for field in dataclasses.fields(cls)}
+        values = {}
+        for setting in settings:
+            name, equals, value = setting.partition("=")
+            if name not in types or not equals:
+                raise ExpertError(
+                    f"search setting {setting!r} is not NAME=VALUE of {', '.join(types)}"
+                )
+            try:
+                values[name] = types[name](value)
+            except ValueError:
+                raise ExpertError(
+                    f"search setting {setting!r}: {value!r} is not of type {types[name].__name__}"
+                ) from None
+        return cls(**values)
 
     def __post_init__(self):
         """Checks the values."""
         for name in ("window", "samples", "iterations"):
             if getattr(self, name) < 1:
                 raise ExpertError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("extra", "spread", "min_spread"):
+        for name in ("extra", "spread", "min_spread", "robust_rollouts", "robust_noise"):
             if getattr(self, name) < 0:
                 raise ExpertError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.elite_fraction <= 1:
@@ -112,15 +145,23 @@ class ForearmSearch:
         scored_end = min(end + config.extra, len(self.expert))
         snapshot = self.watched.snapshot()
         width = end - start
-        planned = self._score(snapshot, start, scored_end, np.zeros((width, 2)))
+        moves = np.zeros((1, width, 2))  # the candidate as given, then its moved plays
+        if config.robust_rollouts:
+            noise = np.random.default_rng((config.seed, start)).standard_normal(
+                (config.robust_rollouts, width, 2)
+            )
+            moves = np.concatenate([moves, config.robust_noise * noise])
+
+        def score(offsets):
+            return np.mean([self._score(snapshot, start, scored_end, offsets + m) for m in moves])
+
+        planned = score(np.zeros((width, 2)))
         best, best_offsets = planned, np.zeros((width, 2))
         mean, spread = np.zeros((width, 2)), np.full((width, 2), config.spread)
         elite = max(2, round(config.elite_fraction * config.samples))
         for _ in range(config.iterations if planned < 1.0 else 0):  # nothing beats a full score
             candidates = mean + spread * self._rng.standard_normal((config.samples, width, 2))
-            scores = np.array(
-                [self._score(snapshot, start, scored_end, offsets) for offsets in candidates]
-            )
+            scores = np.array([score(offsets) for offsets in candidates])
             order = np.argsort(-scores, kind="stable")
             if scores[order[0]] > best:
                 best, best_offsets = scores[order[0]], candidates[order[0]]

@@ -396,10 +396,64 @@ def test_the_search_predicts_its_windows_exactly_and_plays_a_leap_better_than_th
     assert search.offsets[15:20].any() and not search.offsets[20:].any()
 
 
+class CountedSearch(ForearmSearch):
+    """The search, keeping the offsets and the F1 of every play on its copy."""
+
+    def _score(self, snapshot, start, end, offsets):
+        score = super()._score(snapshot, start, end, offsets)
+        self.plays.append((start, offsets.copy(), score))
+        return score
+
+
+def test_a_robust_search_scores_each_candidate_by_its_moved_plays_too():
+    piece = trajectory(12, [(A2, 9, 2, 5), (E3, 6, 5, 8), (A3, 5, 7, 10)])
+    env = make_env(piece, seed=0)
+    chosen = {}
+    for rollouts, noise in ((0, 0.0), (2, 0.0), (2, 0.004)):
+        config = SearchConfig(window=6, extra=0, samples=3, iterations=2,
+                              robust_rollouts=rollouts, robust_noise=noise)  # fmt: skip
+        search = CountedSearch(Expert(piece, env.physics), env.physics, config)
+        search.plays = []
+        play_episode(env, search, seed=0)
+        chosen[rollouts, noise] = search.offsets.copy(), search.scores
+        if rollouts:
+            plays = search.plays
+            assert len(plays) % 3 == 0
+            for first in range(0, len(plays), 3):
+                (start, given, f1), *moved = plays[first : first + 3]
+                moves = [offsets - given for _, offsets, _ in moved]
+                # every candidate of a window moved by the same draws, of the size asked for
+                window_moves = [o - plays[i - i % 3][1] for i, (s, o, _) in enumerate(plays)
+                                if s == start and i % 3]  # fmt: skip
+                assert all(
+                    any(np.allclose(m, w, rtol=0, atol=1e-12) for m in moves) for w in window_moves
+                )
+                assert noise == 0 or 0 < np.std(moves) < 3 * noise
+            for start, planned, best in search.scores:
+                triples = [np.mean([p[2] for p in plays[i : i + 3]])
+                           for i in range(0, len(plays), 3) if plays[i][0] == start]  # fmt: skip
+                assert planned == triples[0] and best == max(triples)
+    # moves of zero play the candidate itself: the plain search's choice, the same candidates
+    np.testing.assert_array_equal(chosen[2, 0.0][0], chosen[0, 0.0][0])
+    assert chosen[2, 0.0][1] == chosen[0, 0.0][1]
+
+
 def test_search_config_values_are_checked():
     for values in (
         {"window": 0}, {"samples": 0}, {"iterations": 0}, {"extra": -1}, {"min_spread": -0.1},
-        {"elite_fraction": 0.0}, {"elite_fraction": 1.5},
+        {"elite_fraction": 0.0}, {"elite_fraction": 1.5}, {"robust_rollouts": -1},
+        {"robust_noise": -0.001},
     ):  # fmt: skip
         with pytest.raises(ExpertError):
             SearchConfig(**values)
+    assert SearchConfig.from_settings(["samples=24", "robust_noise=0.001"]) == SearchConfig(
+        samples=24, robust_noise=0.001
+    )
+    for settings, reason in (
+        (["sample=3"], "is not NAME=VALUE of window, extra"),
+        (["window"], "is not NAME=VALUE"),
+        (["window=two"], "'two' is not of type int"),
+        (["window=0"], "window must be >= 1"),
+    ):
+        with pytest.raises(ExpertError, match=reason):
+            SearchConfig.from_settings(settings)

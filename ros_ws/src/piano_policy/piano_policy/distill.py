@@ -161,6 +161,8 @@ class DistillConfig:
     generalist's pieces), or all alike"""
     teacher: Literal["plan", "search"] = "plan"
     """the expert's plan, or the plan with the forearm offsets its search finds in one episode"""
+    search_settings: tuple[str, ...] = ()
+    """NAME=VALUE settings of the search teacher's ``SearchConfig`` (e.g. robust_rollouts=2)"""
     residual_scale: float = 0.0
     """> 0: the student is a residual player over the expert's plan (``piano_policy.residual``,
     this scale): it learns the teacher's command minus the plan's, in units of the scale"""
@@ -188,6 +190,10 @@ class DistillConfig:
             raise ConfigError(f"unknown target_weighting {self.target_weighting!r}")
         if self.teacher not in ("plan", "search"):
             raise ConfigError(f"unknown teacher {self.teacher!r}: use plan or search")
+        if self.search_settings:
+            if self.teacher != "search":
+                raise ConfigError("search_settings set the search teacher's: use teacher search")
+            self.search_config()  # checks them
         if self.residual_scale:
             Residual(self.residual_scale)  # checks the scale
             if self.target_weighting != "none":
@@ -195,6 +201,20 @@ class DistillConfig:
                     "a residual student's labels are corrections, 0 wherever the teacher plays "
                     "the plan: weigh them alike (target_weighting none)"
                 )
+
+    def search_config(self):
+        """The search teacher's ``SearchConfig``.
+
+        Raises:
+            ConfigError: a search setting names no field or has no value of its type.
+        """
+        from piano_expert.errors import ExpertError
+        from piano_expert.forearm_search import SearchConfig
+
+        try:
+            return SearchConfig.from_settings(self.search_settings)
+        except ExpertError as error:
+            raise ConfigError(str(error)) from None
 
     def beta_of(self, round_index: int) -> float:
         """The share of teacher-executed steps in a round (1 in round 0)."""
@@ -216,12 +236,12 @@ class Teacher:
 
     Args:
         env: the ``piano_sim.env.PianoEnv`` played.
-        piece: its piece name.
         kind: ``plan``, or ``search`` (plays one clean episode with the forearm search first).
         residual_scale: > 0: its labels are the corrections a residual of this scale makes to
             the plan (:meth:`label`).
         offsets_file: where the search teacher's offsets are kept (``.npy``): read when it
             exists, else written after the search (a resumed run does not search again).
+        search: the search teacher's ``SearchConfig``; its defaults if None.
 
     Raises:
         ConfigError: the offsets file is unreadable, or of another length of piece.
@@ -230,14 +250,14 @@ class Teacher:
     def __init__(
         self,
         env,
-        piece: str,
         kind: str,
         residual_scale: float = 0.0,
         offsets_file: Path | None = None,
+        search=None,
     ):
         self.env = env
         trajectory = env.task.trajectory
-        offsets = teacher_offsets(env, piece, offsets_file) if kind == "search" else None
+        offsets = teacher_offsets(env, offsets_file, search) if kind == "search" else None
         # the expert a residual player of the same teacher corrects
         self.base = ExpertBase(trajectory, env.physics, offsets)
         self.residual_scale = residual_scale
@@ -273,15 +293,16 @@ class Teacher:
         return np.clip(difference / self.residual_scale, -1.0, 1.0)
 
 
-def teacher_offsets(env, piece: str, file: Path | None) -> np.ndarray:
-    """The search teacher's forearm offsets of ``piece``: read from ``file`` where it exists,
-    else searched in one clean episode of ``env`` and written there."""
+def teacher_offsets(env, file: Path | None, search=None) -> np.ndarray:
+    """The search teacher's forearm offsets of ``env``'s piece: read from ``file`` where it
+    exists, else searched (``SearchConfig`` ``search``) in one clean episode of ``env`` and
+    written there."""
     if file is not None and file.exists():
         try:
             return np.load(file, allow_pickle=False)
         except (OSError, ValueError) as error:
             raise ConfigError(f"{file} holds no forearm offsets: {error}") from None
-    offsets = search_offsets(env)
+    offsets = search_offsets(env, search)
     if file is not None:
         checkpoint.atomic_write(file, lambda stream: np.save(stream, offsets))
     return offsets
@@ -566,7 +587,11 @@ class Distiller:
             wrapped = make_env(PIANO, piece, parse_options(config.env_options), config.seed)
             offsets_file = self.out / "teachers" / f"{Path(piece).name}.npy"
             teacher = Teacher(
-                wrapped.unwrapped, piece, config.teacher, config.residual_scale, offsets_file
+                wrapped.unwrapped,
+                config.teacher,
+                config.residual_scale,
+                offsets_file,
+                config.search_config(),
             )
             found = (wrapped, teacher)
             if piece in self.evaluation:
@@ -807,6 +832,13 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
     )
     parser.add_argument("--teacher", choices=("plan", "search"), default=defaults.teacher)
     parser.add_argument(
+        "--search-setting",
+        nargs="+",
+        default=[],
+        metavar="NAME=VALUE",
+        help="the search teacher's SearchConfig (e.g. robust_rollouts=2 robust_noise=0.002)",
+    )
+    parser.add_argument(
         "--residual-scale",
         type=float,
         default=defaults.residual_scale,
@@ -836,6 +868,7 @@ def parse_args(argv=None) -> tuple[DistillConfig, Path, bool, str]:
         average_decay=args.average_decay,
         target_weighting=args.target_weighting or ("none" if args.residual_scale else "std"),
         teacher=args.teacher,
+        search_settings=tuple(args.search_setting),
         residual_scale=args.residual_scale,
         env_options=tuple(args.env_options),
         seed=args.seed,

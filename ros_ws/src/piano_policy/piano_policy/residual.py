@@ -110,14 +110,14 @@ class ExpertBase:
         return self.expert.act(step, joint_positions)
 
 
-def search_offsets(env) -> np.ndarray:
+def search_offsets(env, config=None) -> np.ndarray:
     """The forearm offsets ``piano_expert.forearm_search`` finds in one clean episode of
     ``env`` (a ``piano_sim.env.PianoEnv``), seed 0."""
     from piano_eval.episodes import play_episode
     from piano_expert.expert import Expert
     from piano_expert.forearm_search import ForearmSearch
 
-    search = ForearmSearch(Expert(env.task.trajectory, env.physics), env.physics)
+    search = ForearmSearch(Expert(env.task.trajectory, env.physics), env.physics, config)
     play_episode(env, search, seed=0)
     return np.asarray(search.offsets, dtype=np.float64)
 

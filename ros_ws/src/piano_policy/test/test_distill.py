@@ -48,8 +48,8 @@ TIMING = ("collect_s", "train_s", "eval_s", "cpu_s")
 class WatchedTeacher(Teacher):
     """The real teacher, noting the joint positions of every state it is asked about."""
 
-    def __init__(self, env, piece, kind, residual_scale=0.0):
-        super().__init__(env, piece, kind, residual_scale)
+    def __init__(self, env, kind, residual_scale=0.0):
+        super().__init__(env, kind, residual_scale)
         self.asked = []
 
     def command(self, step):
@@ -78,7 +78,7 @@ def test_labels_are_the_clean_teacher_commands_at_the_states_the_student_visits(
     wrapped_env, small_network
 ):
     env = wrapped_env.unwrapped
-    teacher = WatchedTeacher(env, PIECE, "plan")
+    teacher = WatchedTeacher(env, "plan")
     student = Policy.fresh(wrapped_env.layout, small_network("rnn"), seed=1)
     rng = np.random.default_rng(0)
     obs, labels = record_episode(env, teacher, student, noise=0.05, beta=0.5, rng=rng)
@@ -100,7 +100,7 @@ def test_a_residual_student_learns_the_teacher_s_correction_of_the_plan(
     wrapped_env, small_network
 ):
     env = wrapped_env.unwrapped
-    teacher = WatchedTeacher(env, PIECE, "plan", residual_scale=0.5)
+    teacher = WatchedTeacher(env, "plan", residual_scale=0.5)
     trajectory = env.task.trajectory
     offsets = np.zeros((len(trajectory) + 1, 2))
     offsets[20:60, 0] = 0.02  # the right forearm 2 cm along, as a search might move it
@@ -136,7 +136,7 @@ def test_a_search_teacher_reads_its_kept_offsets_and_refuses_damaged_ones(wrappe
     kept = tmp_path / "teachers" / "twinkle.npy"
     kept.parent.mkdir()
     np.save(kept, offsets)
-    teacher = Teacher(env, PIECE, "search", offsets_file=kept)  # read, not searched again
+    teacher = Teacher(env, "search", offsets_file=kept)  # read, not searched again
     env.reset(seed=0)
     joints = env.physics.joint_positions
     expected = ExpertBase(trajectory, env.physics, offsets).command(40, joints)
@@ -144,10 +144,10 @@ def test_a_search_teacher_reads_its_kept_offsets_and_refuses_damaged_ones(wrappe
     assert not np.array_equal(expected, ExpertBase(trajectory, env.physics).command(40, joints))
     kept.write_bytes(b"not an array")
     with pytest.raises(ConfigError, match="holds no forearm offsets"):
-        Teacher(env, PIECE, "search", offsets_file=kept)
+        Teacher(env, "search", offsets_file=kept)
     np.save(kept, offsets[:-5])
     with pytest.raises(ConfigError, match="its own piece"):
-        Teacher(env, PIECE, "search", offsets_file=kept)
+        Teacher(env, "search", offsets_file=kept)
 
 
 def test_a_residual_student_of_the_plan_plays_the_plan(wrapped_env, small_network, tmp_path):
@@ -166,7 +166,7 @@ def test_the_folded_policy_reads_raw_observations_as_the_trained_one_standardise
     wrapped_env, small_network, encoder
 ):
     env = wrapped_env.unwrapped
-    teacher = Teacher(env, PIECE, "plan")
+    teacher = Teacher(env, "plan")
     obs, labels = record_episode(env, teacher, None, 0.1, 1.0, np.random.default_rng(0))
     stats = Statistics.of(wrapped_env.layout, obs, labels, "std")
     policy = Policy.fresh(wrapped_env.layout, small_network(encoder), seed=2)
@@ -198,7 +198,7 @@ def test_joint_noise_teaches_the_student_to_read_the_goal_rather_than_its_pose(
 ):
     env, layout = wrapped_env.unwrapped, wrapped_env.layout
     obs, labels = record_episode(
-        env, Teacher(env, PIECE, "plan"), None, 0.1, 1.0, np.random.default_rng(0)
+        env, Teacher(env, "plan"), None, 0.1, 1.0, np.random.default_rng(0)
     )
     stats = Statistics.of(layout, obs, labels, "std")
     joints = joint_columns(layout)
@@ -218,7 +218,7 @@ def test_the_forearm_columns_hold_the_forearm_slides(wrapped_env):
     from piano_sim.hands import joint_names
 
     env, layout = wrapped_env.unwrapped, wrapped_env.layout
-    teacher = Teacher(env, PIECE, "plan")
+    teacher = Teacher(env, "plan")
     env.reset(seed=0)
     for step in range(20):  # away from the all-zero initial pose
         result = env.step_command(teacher.command(step))[0]
@@ -342,6 +342,8 @@ def test_the_command_line_refuses_bad_settings_in_one_line(tmp_path, capsys):
             ["--residual-scale", "0.1", "--target-weighting", "std"],
             "weigh them alike (target_weighting none)",
         ),
+        (["--search-setting", "samples=4"], "use teacher search"),
+        (["--teacher", "search", "--search-setting", "sample=4"], "'sample=4' is not NAME=VALUE"),
         *(
             [(["--device", "cuda"], "torch sees no CUDA device")]
             if not torch.cuda.is_available()
@@ -378,7 +380,7 @@ def test_a_generalist_run_plays_every_piece_of_a_folder_and_counts_the_notes_ski
     envs = {p: make_env(PIANO, p, {}, seed=0).unwrapped for p in played}
     assert int(row["labels"]) == sum(env.num_steps for env in envs.values())
     cluster_file = str(tmp_path / "pieces" / "cluster.mid")
-    skipped = Teacher(envs[cluster_file], cluster_file, "plan").skipped_notes
+    skipped = Teacher(envs[cluster_file], "plan").skipped_notes
     assert skipped == 2 and int(row["skipped_notes"]) == skipped
     assert 0.0 <= float(row["key_f1"]) <= 1.0
 
