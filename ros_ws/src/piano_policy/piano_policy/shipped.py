@@ -14,7 +14,7 @@ from pathlib import Path
 
 DIRECTORY = Path(__file__).resolve().parent / "data" / "checkpoints"
 PIECES = {
-    "fur_elise": "fur_elise_cloned",
+    "fur_elise": "fur_elise_residual",
     "twinkle": "twinkle_joint_noise_student",
     "c_major_scale_one_hand": "c_major_scale_one_hand_student",
     "c_major_scale_two_hands": "c_major_scale_two_hands_refined",
