@@ -13,7 +13,8 @@ positions alone and keeps no state between calls, so any visited state can be re
 ``search`` teacher plays one clean episode with ``piano_expert.forearm_search`` first and then
 keeps the forearm offsets it found: the expert with those offsets is as cheap as the plan and,
 on the search's path, plays exactly what the search played (its offsets are kept in the
-run's ``teachers/``; ``search_settings`` set its ``SearchConfig``, e.g. a robust search). With ``residual_scale`` the student is a residual player over the plan
+run's ``teachers/``; ``search_settings`` set its ``SearchConfig``, e.g. a robust search).
+With ``residual_scale`` the student is a residual player over the plan
 (``piano_policy.residual``) and learns the teacher's command minus the plan's.
 
 The actor regresses its deterministic output tanh(mean) onto the teacher's canonical commands:
