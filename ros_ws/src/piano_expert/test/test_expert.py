@@ -417,22 +417,20 @@ def test_a_robust_search_scores_each_candidate_by_its_moved_plays_too():
         play_episode(env, search, seed=0)
         chosen[rollouts, noise] = search.offsets.copy(), search.scores
         if rollouts:
-            plays = search.plays
-            assert len(plays) % 3 == 0
-            for first in range(0, len(plays), 3):
-                (start, given, f1), *moved = plays[first : first + 3]
-                moves = [offsets - given for _, offsets, _ in moved]
+            assert len(search.plays) % 3 == 0
+            # each candidate's three plays: as given, then moved twice
+            triples = [search.plays[i : i + 3] for i in range(0, len(search.plays), 3)]
+            first_moves = {}  # window start -> the moves of its first candidate
+            for (start, given, _), *moved in triples:
+                moves = np.array([offsets - given for _, offsets, _ in moved])
                 # every candidate of a window moved by the same draws, of the size asked for
-                window_moves = [o - plays[i - i % 3][1] for i, (s, o, _) in enumerate(plays)
-                                if s == start and i % 3]  # fmt: skip
-                assert all(
-                    any(np.allclose(m, w, rtol=0, atol=1e-12) for m in moves) for w in window_moves
-                )
+                expected = first_moves.setdefault(start, moves)
+                np.testing.assert_allclose(moves, expected, rtol=0, atol=1e-12)
                 assert noise == 0 or 0 < np.std(moves) < 3 * noise
             for start, planned, best in search.scores:
-                triples = [np.mean([p[2] for p in plays[i : i + 3]])
-                           for i in range(0, len(plays), 3) if plays[i][0] == start]  # fmt: skip
-                assert planned == triples[0] and best == max(triples)
+                means = [np.mean([f1 for _, _, f1 in triple])
+                         for triple in triples if triple[0][0] == start]  # fmt: skip
+                assert planned == means[0] and best == max(means)
     # moves of zero play the candidate itself: the plain search's choice, the same candidates
     np.testing.assert_array_equal(chosen[2, 0.0][0], chosen[0, 0.0][0])
     assert chosen[2, 0.0][1] == chosen[0, 0.0][1]

@@ -123,7 +123,8 @@ def only_named(entries: list[Entry], names: list[str]) -> list[Entry]:
     missing = [name for name in names if name not in found]
     if missing:
         raise ScoreError(f"--only: no piece {', '.join(missing)} in this split")
-    return [entry for entry in entries if entry.score.name in set(names)]
+    wanted = set(names)
+    return [entry for entry in entries if entry.score.name in wanted]
 
 
 def _table(manifest: dict) -> list[str]:
